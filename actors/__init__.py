@@ -1,0 +1,1 @@
+"""Actor processes, exploration and actor early stopping (installed as ``trail.actors``)."""

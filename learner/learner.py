@@ -1,0 +1,214 @@
+"""The single-process learner update: discriminator, imitation reward, D4PG critic and policy, targets."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import Tensor
+
+from trail import losses
+from trail.augment import augment_cameras
+from trail.batch import Batch, flatten_steps, take
+from trail.config import Config, uses_discriminator
+from trail.device import resolve_device
+from trail.networks import ActorCritic, Discriminator
+
+ParamsBundle = dict[str, Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class StepResult:
+    """What one learner step reports: scalar metrics and new replay priorities (None for BC)."""
+
+    metrics: dict[str, float]
+    priorities: np.ndarray | None
+
+
+class Learner:
+    """Trains policy, distributional critic and (for GAIL/TRAIL) the discriminator from batches.
+
+    ``learner.method`` picks the reward: ``trail`` / ``gail`` the current discriminator's
+    R(s') = -log(1 - D(s')), ``d4pgfd`` the environment's sparse reward, ``oracle`` 1 on expert frames and
+    0 on agent frames; ``bc`` regresses the policy onto demonstration actions and trains no critic.
+    """
+
+    def __init__(self, config: Config, observation_space: gym.spaces.Dict, action_space: gym.spaces.Box) -> None:
+        self.config = config
+        cfg, dcfg = config.learner, config.discriminator
+        self.device = resolve_device(cfg.device)
+        self.method = cfg.method
+        torch.manual_seed(cfg.seed)
+        action_dim = int(np.prod(action_space.shape))
+        self.networks = ActorCritic(
+            observation_space,
+            action_dim,
+            cfg.encoder_channels,
+            cfg.policy_hidden_sizes,
+            cfg.critic_hidden_sizes,
+            cfg.v_min,
+            cfg.v_max,
+            cfg.num_atoms,
+        ).to(self.device)
+        self.target = copy.deepcopy(self.networks).requires_grad_(False)
+        encoder, policy, critic = self.networks.encoder, self.networks.policy, self.networks.critic
+        if self.method == "bc":
+            # BC trains the encoder through the policy; there is no critic to share it with.
+            self.policy_optimizer = torch.optim.Adam([*encoder.parameters(), *policy.parameters()], cfg.learning_rate)
+        else:
+            self.critic_optimizer = torch.optim.Adam([*encoder.parameters(), *critic.parameters()], cfg.learning_rate)
+            self.policy_optimizer = torch.optim.Adam(policy.parameters(), cfg.learning_rate)
+        self.discriminator: Discriminator | None = None
+        if uses_discriminator(config):
+            self.discriminator = Discriminator(
+                observation_space,
+                dcfg.encoder_channels,
+                dcfg.hidden_sizes,
+                dcfg.input_size,
+                dcfg.use_proprio,
+                dcfg.logit_bound,
+                dcfg.spectral_norm,
+            ).to(self.device)
+            self.discriminator_optimizer = torch.optim.Adam(self.discriminator.parameters(), dcfg.learning_rate)
+        self.generator = torch.Generator(self.device).manual_seed(cfg.seed)
+        self.steps = 0
+        self.param_version = 0
+
+    def step(self, batch: Batch) -> StepResult:
+        """One update on ``batch``: discriminator, reward, critic, policy, and the periodic target copy."""
+        batch = batch.to(self.device, non_blocking=True)
+        metrics: dict[str, Tensor] = {}
+        priorities: Tensor | None = None
+        if self.discriminator is not None:
+            metrics |= self._update_discriminator(batch)
+        if self.method == "bc":
+            metrics |= self._update_bc(batch)
+        else:
+            rewards = self._rewards(batch)
+            metrics |= {"reward_mean": rewards.mean(), "reward_max": rewards.max()}
+            features = self.networks.encoder(batch.observation)
+            critic_metrics, priorities = self._update_critic(batch, features, rewards)
+            metrics |= critic_metrics | self._update_policy(features.detach())
+        self.steps += 1
+        if self.steps % self.config.learner.target_update_period == 0:
+            self.target.load_state_dict(self.networks.state_dict())
+        values = torch.stack([value.float() for value in metrics.values()]).tolist()
+        scalars = dict(zip(metrics, values, strict=True)) | {"learner_step": float(self.steps)}
+        return StepResult(scalars, None if priorities is None else priorities.cpu().numpy())
+
+    def _update_discriminator(self, batch: Batch) -> dict[str, Tensor]:
+        assert self.discriminator is not None
+        dcfg = self.config.discriminator
+        sets = [take(batch.observation, batch.is_demo), take(batch.observation, ~batch.is_demo)]
+        trail = self.method == "trail"
+        if trail:
+            if batch.constraint_expert is None or batch.constraint_agent is None:
+                raise ValueError("method 'trail' needs a batch with constraint_expert and constraint_agent sets")
+            sets += [dict(batch.constraint_expert), dict(batch.constraint_agent)]
+        # One forward pass over all sets: D normalises per example, so rows do not interact.
+        sizes = [next(iter(observation.values())).shape[0] for observation in sets]
+        joined = {key: torch.cat([observation[key] for observation in sets]) for key in sets[0]}
+        cameras = self.discriminator.cameras(joined)
+        if dcfg.augment.enabled and cameras:
+            cameras = augment_cameras(cameras, dcfg.augment, self.generator)
+        penalised = self._penalty_inputs(joined, cameras) if dcfg.gradient_penalty > 0 else []
+        logits = self.discriminator(joined, cameras).split(sizes)
+        if trail:
+            loss, metrics = losses.trail_discriminator_loss(*logits, constraint_loss=dcfg.constraint_loss)
+        else:
+            loss, metrics = losses.gail_discriminator_loss(*logits)
+        if penalised:
+            # Rows are independent, so the gradient of the expert logits' sum is per-row expert gradients.
+            penalty = losses.gradient_penalty(logits[0], penalised) * (sum(sizes) / sizes[0])
+            loss = loss + dcfg.gradient_penalty * penalty
+            metrics["gradient_penalty"] = penalty.detach()
+        self.discriminator_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.discriminator_optimizer.step()
+        metrics["logit_abs_max"] = torch.cat(logits).detach().abs().max()
+        return metrics
+
+    def _penalty_inputs(self, joined: dict[str, Tensor], cameras: dict[str, Tensor]) -> list[Tensor]:
+        """Make the discriminator's inputs (camera images, else features) require grad, in place."""
+        assert self.discriminator is not None
+        if cameras:
+            for key, image in cameras.items():
+                cameras[key] = image.detach().requires_grad_(True)
+            return list(cameras.values())
+        for key in self.discriminator.encoder.proprio_keys:
+            joined[key] = joined[key].float().requires_grad_(True)
+        return [joined[key] for key in self.discriminator.encoder.proprio_keys]
+
+    def _rewards(self, batch: Batch) -> Tensor:
+        """The n-step reward sum_k gamma^k r_{t+k} [B] for the method's reward source."""
+        if self.method == "d4pgfd":
+            return (batch.reward_discount * batch.env_reward).sum(1)
+        if self.method == "oracle":
+            return batch.is_demo.float() * batch.reward_discount.sum(1)
+        assert self.discriminator is not None
+        frames = batch.reward_observation
+        with torch.no_grad():
+            if frames is None:
+                per_step = losses.imitation_reward(self.discriminator(batch.next_observation))[:, None]
+            else:
+                logits = self.discriminator(flatten_steps(frames))
+                per_step = losses.imitation_reward(logits).view(batch.size, -1)
+        return (batch.reward_discount * per_step).sum(1)
+
+    def _update_critic(self, batch: Batch, features: Tensor, rewards: Tensor) -> tuple[dict[str, Tensor], Tensor]:
+        critic = self.networks.critic
+        with torch.no_grad():
+            next_features = self.target.encoder(batch.next_observation)
+            next_action = self.target.policy(next_features)
+            next_probs = self.target.critic(next_features, next_action).softmax(-1)
+        logits = critic(features, batch.action)
+        loss, per_example = losses.d4pg_critic_loss(
+            logits, next_probs, rewards, batch.discount, critic.atoms, batch.weight
+        )
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_optimizer.step()
+        q = critic.expected_value(logits.detach())
+        return {"critic_loss": loss.detach(), "q_mean": q.mean()}, per_example
+
+    def _update_policy(self, features: Tensor) -> dict[str, Tensor]:
+        critic = self.networks.critic
+        critic.requires_grad_(False)  # the DPG gradient flows through the critic, not into it
+        try:
+            logits = critic(features, self.networks.policy(features))
+            loss, metrics = losses.dpg_policy_loss(logits, critic.atoms)
+            self.policy_optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.policy_optimizer.step()
+        finally:
+            critic.requires_grad_(True)
+        return metrics
+
+    def _update_bc(self, batch: Batch) -> dict[str, Tensor]:
+        demos = take(batch.observation, batch.is_demo)
+        loss, metrics = losses.bc_loss(self.networks.act(demos), batch.action[batch.is_demo])
+        self.policy_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.policy_optimizer.step()
+        return metrics
+
+    def export_params(self) -> ParamsBundle:
+        """A new versioned bundle of what actors need: encoder, policy, discriminator (CPU tensors)."""
+        self.param_version += 1
+
+        def cpu(module: torch.nn.Module | None) -> dict[str, Tensor] | None:
+            if module is None:
+                return None
+            return {key: value.detach().to("cpu", copy=True) for key, value in module.state_dict().items()}
+
+        return {
+            "version": self.param_version,
+            "learner_step": self.steps,
+            "encoder": cpu(self.networks.encoder),
+            "policy": cpu(self.networks.policy),
+            "discriminator": cpu(self.discriminator),
+        }

@@ -1,0 +1,1 @@
+"""Shared prioritized replay with demonstrations and constraining sets (installed as ``trail.replay``)."""

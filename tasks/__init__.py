@@ -1,0 +1,1 @@
+"""MuJoCo manipulation workspaces, tasks and scripted experts (installed as ``trail.tasks``)."""

@@ -1,0 +1,174 @@
+"""Learner.step on synthetic batches: it learns, keeps its targets, and each method uses its own reward."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from trail.batch import Batch
+from trail.config import Config, demo_rows, validate_config
+from trail.learner import Learner
+from trail.learner.diagnostics import spurious_feature_run
+from trail.losses import imitation_reward
+from trail.synthetic import SyntheticPixels, pixel_spaces
+
+
+def small_config(method: str = "gail", **sections: dict) -> Config:
+    data = {
+        "env": {"image_size": 24},
+        "learner": {
+            "method": method,
+            "device": "cpu",
+            "batch_size": 32,
+            "learning_rate": 1e-3,
+            "encoder_channels": [8, 16, 16],
+            "policy_hidden_sizes": [64, 64],
+            "critic_hidden_sizes": [64, 64],
+            "v_min": -10.0,
+            "v_max": 10.0,
+        },
+        "discriminator": {"encoder_channels": [8, 16, 16], "input_size": 24, "learning_rate": 1e-3},
+        "replay": {"constraint_batch_size": 8},
+    }
+    for section, values in sections.items():
+        data.setdefault(section, {}).update(values)
+    return validate_config(data)
+
+
+def pixel_setup(config: Config) -> tuple[Learner, SyntheticPixels]:
+    space, action = pixel_spaces(config.env.image_size)
+    learner = Learner(config, space, action)
+    constraint = config.replay.constraint_batch_size if config.learner.method == "trail" else 0
+    return learner, SyntheticPixels(space, action, config.learner.batch_size, demo_rows(config), constraint, seed=3)
+
+
+@pytest.mark.parametrize("method", ["gail", "trail"])
+def test_steps_on_a_fixed_batch_reduce_critic_loss_and_separate_expert_from_agent(method):
+    config = small_config(method)
+    learner, data = pixel_setup(config)
+    # Discount 0 makes the target a point mass on the reward, so the loss can fall far below log(21).
+    batch = dataclasses.replace(data.batch(), discount=torch.zeros(32))
+    first = learner.step(batch).metrics
+    for _ in range(199):
+        last = learner.step(batch)
+    assert learner.steps == 200
+    assert last.metrics["critic_loss"] < 0.3 * first["critic_loss"]
+    assert last.priorities is not None and last.priorities.shape == (32,)
+    assert (last.priorities > 0).all()
+    # On fresh frames the goal square alone tells expert from agent.
+    fresh = data.observation(64, 32)
+    with torch.no_grad():
+        scores = torch.sigmoid(learner.discriminator(fresh))
+    assert scores[:32].mean() > 0.8 and scores[32:].mean() < 0.2
+
+
+def test_target_networks_copy_the_online_networks_every_period():
+    config = small_config("d4pgfd", learner={"target_update_period": 3})
+    learner, data = pixel_setup(config)
+    initial = {k: v.clone() for k, v in learner.target.state_dict().items()}
+    for _ in range(2):
+        learner.step(data.batch())
+    assert all(torch.equal(initial[k], v) for k, v in learner.target.state_dict().items())
+    learner.step(data.batch())
+    online = learner.networks.state_dict()
+    assert all(torch.equal(online[k], v) for k, v in learner.target.state_dict().items())
+    assert not all(torch.equal(initial[k], v) for k, v in learner.target.state_dict().items())
+
+
+@pytest.mark.parametrize("method", ["d4pgfd", "oracle"])
+def test_env_and_oracle_rewards_come_from_the_batch_not_a_discriminator(method):
+    config = small_config(method)
+    learner, data = pixel_setup(config)
+    assert learner.discriminator is None
+    metrics = learner.step(data.batch()).metrics
+    # Synthetic env reward and oracle reward are both 1 on the 8 demo rows of 32, 0 elsewhere.
+    assert metrics["reward_mean"] == pytest.approx(8 / 32)
+    assert "discriminator_loss" not in metrics
+
+
+def test_imitation_reward_is_the_current_discriminator_on_every_nstep_frame():
+    config = small_config("gail")
+    learner, data = pixel_setup(config)
+    batch = data.batch()
+    frames = {k: torch.stack([v, data.observation(32, 8)[k]], dim=1) for k, v in batch.next_observation.items()}
+    gamma = torch.tensor([1.0, 0.9])
+    reward_discount = gamma.expand(32, 2).clone()
+    reward_discount[:5, 1] = 0.0  # these episodes ended after one step
+    batch = dataclasses.replace(batch, reward_observation=frames, reward_discount=reward_discount)
+    metrics = learner.step(batch).metrics
+    with torch.no_grad():  # the step's critic and policy updates leave D as the reward saw it
+        logits = learner.discriminator({k: v.flatten(0, 1) for k, v in frames.items()}).view(32, 2)
+    expected = (reward_discount * imitation_reward(logits)).sum(1).mean()
+    assert metrics["reward_mean"] == pytest.approx(expected.item(), rel=1e-5)
+
+
+def test_bc_regresses_demo_actions_and_trains_no_critic():
+    config = small_config("bc")
+    learner, data = pixel_setup(config)
+    batch = data.batch()
+    critic_before = [p.clone() for p in learner.networks.critic.parameters()]
+    first = learner.step(batch)
+    for _ in range(100):
+        last = learner.step(batch)
+    assert first.priorities is None
+    assert last.metrics["bc_loss"] < 0.5 * first.metrics["bc_loss"]
+    assert all(torch.equal(a, b) for a, b in zip(critic_before, learner.networks.critic.parameters(), strict=True))
+
+
+def test_trail_without_constraining_sets_is_an_error():
+    config = small_config("trail")
+    learner, data = pixel_setup(config)
+    batch = dataclasses.replace(data.batch(), constraint_expert=None, constraint_agent=None)
+    with pytest.raises(ValueError, match="constraint_expert"):
+        learner.step(batch)
+
+
+def test_exported_params_are_versioned_cpu_copies():
+    config = small_config("trail")
+    learner, data = pixel_setup(config)
+    first = learner.export_params()
+    learner.step(data.batch())
+    second = learner.export_params()
+    assert (first["version"], second["version"]) == (1, 2)
+    assert second["learner_step"] == 1
+    assert set(first) == {"version", "learner_step", "encoder", "policy", "discriminator"}
+    changed = [k for k in first["policy"] if not torch.equal(first["policy"][k], second["policy"][k])]
+    assert changed, "the policy moved, so the earlier bundle must still hold the old values"
+    assert all(t.device.type == "cpu" for t in second["discriminator"].values())
+
+
+def stability_run(constraint_loss: str, steps: int) -> dict[str, float]:
+    """TRAIL on features that differ between expert and agent only in one spurious bit."""
+    config = small_config(
+        "trail",
+        discriminator={"constraint_loss": constraint_loss, "augment": {"enabled": False}},
+        replay={"constraint_batch_size": 16},
+    )
+    result = spurious_feature_run(config, steps)
+    assert all(math.isfinite(value) for value in result.values()), result
+    return result
+
+
+def test_bounded_trail_keeps_logits_bounded_for_2000_steps():
+    # Measured: max |logit| 9.2 over 2,000 steps (the GAIL term alone still grows them like log t).
+    result = stability_run("flipped_labels", 2000)
+    assert result["logit_abs_max"] < 25.0
+    assert result["reward_max"] < 25.0
+
+
+def test_literal_reversed_trail_loss_diverges_on_the_same_data():
+    # The paper's objective has no lower bound: the reason the learner's default is flipped_labels.
+    # Measured: max |logit| ~3e4 after 2,000 steps, the discriminator loss near -3e4.
+    result = stability_run("reversed", 2000)
+    assert result["logit_abs_max"] > 1000.0
+
+
+def test_batch_to_moves_nested_observations():
+    space, action = pixel_spaces(24)
+    batch = SyntheticPixels(space, action, 4, 1, 2).batch()
+    moved = batch.to("cpu")
+    assert isinstance(moved, Batch) and moved.size == 4
+    assert moved.constraint_expert["pixels_front"].shape == (2, 24, 24, 3)

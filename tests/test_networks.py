@@ -1,0 +1,74 @@
+"""Network shapes and the encoder architecture of supplementary H."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch import nn
+
+from trail.networks import ActorCritic, Discriminator, ResidualEncoder, parameter_count
+from trail.synthetic import features_spaces, pixel_spaces
+
+CAMERAS = {1: ("pixels_front",), 2: ("pixels_front_left", "pixels_front_right")}
+
+
+def observation(space, batch=4):
+    return {key: torch.as_tensor(sub.sample()[None].repeat(batch, 0)) for key, sub in space.spaces.items()}
+
+
+def test_encoder_has_eight_3x3_convs_in_three_blocks_of_16_32_32():
+    encoder = ResidualEncoder((64, 64), (16, 32, 32))
+    convs = [m for m in encoder.modules() if isinstance(m, nn.Conv2d)]
+    assert len(convs) == 8
+    assert all(conv.kernel_size == (3, 3) for conv in convs)
+    assert [conv.out_channels for conv in convs] == [16, 16, 16, 32, 32, 32, 32, 32]
+    assert sum(isinstance(m, nn.InstanceNorm2d) for m in encoder.modules()) == 7
+    assert encoder(torch.rand(2, 3, 64, 64)).shape == (2, 32 * 8 * 8)
+
+
+@pytest.mark.parametrize("cameras", [1, 2])
+def test_actor_critic_and_discriminator_shapes(cameras, record_property):
+    space, action = pixel_spaces(64, CAMERAS[cameras])
+    nets = ActorCritic(space, action.shape[0])
+    disc = Discriminator(space)
+    obs = observation(space)
+    actions = nets.act(obs)
+    assert actions.shape == (4, 9)
+    assert actions.abs().max() <= 1.0
+    features = nets.encoder(obs)
+    assert features.shape == (4, 32 * 8 * 8 * cameras + 12)
+    assert nets.critic(features, actions).shape == (4, 21)
+    torch.testing.assert_close(nets.critic.atoms, torch.linspace(-50, 150, 21))
+    # The discriminator resizes to 48x48 (-> 32 x 6 x 6 per camera) and sees pixels only.
+    assert disc.encoder.output_dim == 32 * 6 * 6 * cameras
+    assert disc(obs).shape == (4,)
+    counts = {
+        "encoder": parameter_count(nets.encoder),
+        "policy": parameter_count(nets.policy),
+        "critic": parameter_count(nets.critic),
+        "discriminator": parameter_count(disc),
+    }
+    print(f"parameter counts, {cameras} camera(s): {counts}")
+    record_property("parameter_counts", counts)
+    assert counts["encoder"] == parameter_count(ResidualEncoder((64, 64)))  # cameras share one encoder
+
+
+def test_discriminator_logit_bound_and_spectral_norm():
+    space, _ = pixel_spaces(32)
+    bounded = Discriminator(space, image_size=32, logit_bound=2.0)
+    with torch.no_grad():
+        bounded.head[-1].bias.fill_(100.0)
+    assert bounded(observation(space)).abs().max() <= 2.0
+    normed = Discriminator(space, image_size=32, spectral_norm=True)
+    normed(observation(space))
+    linear = normed.head[0]
+    assert torch.linalg.matrix_norm(linear.weight, ord=2).item() == pytest.approx(1.0, rel=0.1)
+
+
+def test_features_mode_needs_no_camera():
+    space, _ = features_spaces(dim=8, action_dim=2)
+    nets = ActorCritic(space, 2)
+    obs = {"features": torch.randn(5, 8)}
+    assert nets.encoder.output_dim == 8
+    assert nets.act(obs).shape == (5, 2)
+    assert Discriminator(space)(obs).shape == (5,)  # D falls back to the features without cameras

@@ -1,0 +1,41 @@
+"""Entry points whose features land in later issues: each parses --help and says where it stands."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+_PENDING = {
+    "trail-demos": "records scripted-expert demonstrations of a task as Minari datasets (Jaco tasks issue)",
+    "trail-eval": "evaluates a trained policy and writes a video with discriminator scores (loop issue)",
+    "trail-dashboard": "opens a run's Rerun recording with the discriminator blueprint (dashboards issue)",
+    "trail-plot": "draws learning curves from metrics.jsonl (dashboards issue)",
+    "trail-experiment": "runs method x task x seed matrices and reports them (experiments issue)",
+}
+
+
+def _pending(prog: str) -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=f"{prog} {_PENDING[prog]}. Not available yet.")
+    parser.parse_known_args()
+    print(f"{prog}: not available yet: {_PENDING[prog]}", file=sys.stderr)
+    return 2
+
+
+def demos() -> int:
+    return _pending("trail-demos")
+
+
+def evaluate() -> int:
+    return _pending("trail-eval")
+
+
+def dashboard() -> int:
+    return _pending("trail-dashboard")
+
+
+def plot() -> int:
+    return _pending("trail-plot")
+
+
+def experiment() -> int:
+    return _pending("trail-experiment")

@@ -1,0 +1,272 @@
+"""Typed configuration: one flat model per role, the paper's defaults, validated once at the edge.
+
+Values come from the defaults below, then a YAML file, then ``--set section.key=value`` overrides;
+:func:`load_config` merges them and validates the result, raising :class:`ConfigError` with a one-line
+message that names the bad key and what was expected.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class EnvConfig(_Section):
+    """Which task the actors step and how it is observed."""
+
+    task: str = "jaco/lift"
+    # Keyword variants of the task (distractors, appearance, seeded_from), passed to trail.tasks.make.
+    variant: dict[str, Any] = Field(default_factory=dict)
+    observation: Literal["pixels", "features"] = "pixels"
+    image_size: int = Field(default=64, ge=16, le=512)
+    # Steps per episode; the paper evaluates 200-step episodes.
+    episode_length: int = Field(default=200, gt=0)
+
+
+class AugmentConfig(_Section):
+    """Discriminator image augmentations (paper supplementary B); a strength of 0 turns one off."""
+
+    enabled: bool = True
+    # Additive brightness shift drawn from U(-b, b), images in [0, 1].
+    brightness: float = Field(default=0.1, ge=0.0, le=1.0)
+    # Contrast factor drawn from U(1 - c, 1 + c) around each image's mean.
+    contrast: float = Field(default=0.2, ge=0.0, le=1.0)
+    # Saturation factor drawn from U(1 - s, 1 + s), blending with the grey image.
+    saturation: float = Field(default=0.2, ge=0.0, le=1.0)
+    # Random crop: pad by this many pixels (edge replication) and crop back to the original size.
+    crop_pad: int = Field(default=4, ge=0, le=32)
+    # Rotation angle drawn from U(-r, r) degrees about the image centre.
+    rotation_degrees: float = Field(default=5.0, ge=0.0, le=180.0)
+    # Standard deviation of additive Gaussian pixel noise.
+    noise_std: float = Field(default=0.02, ge=0.0, le=1.0)
+    # Probability of blanking each camera; at least one camera per example always stays.
+    camera_dropout: float = Field(default=0.25, ge=0.0, le=1.0)
+
+
+class DiscriminatorConfig(_Section):
+    """The discriminator D(s) on observations (state-only case of paper Eq. 1)."""
+
+    learning_rate: float = Field(default=1e-4, gt=0.0)
+    hidden_sizes: tuple[int, ...] = (32, 32)
+    encoder_channels: tuple[int, int, int] = (16, 32, 32)
+    # Pixels are resized to this side before the encoder (paper: 48x48).
+    input_size: int = Field(default=48, ge=8, le=512)
+    # Whether D also sees proprioception; the paper's discriminator sees pixels only.
+    use_proprio: bool = False
+    # How the TRAIL constraint is applied: the paper's literal reversed cross-entropy (unbounded),
+    # or the ordinary cross-entropy with the constraining sets' labels swapped (bounded below).
+    constraint_loss: Literal["reversed", "flipped_labels"] = "flipped_labels"
+    # Soft bound b on the logit, b * tanh(logit / b); null leaves logits unbounded.
+    logit_bound: float | None = Field(default=None, gt=0.0)
+    # Weight of the gradient penalty E_expert ||grad_x logit||^2 (0 = off).
+    gradient_penalty: float = Field(default=0.0, ge=0.0)
+    spectral_norm: bool = False
+    augment: AugmentConfig = Field(default_factory=AugmentConfig)
+
+
+class LearnerConfig(_Section):
+    """D4PG learner (paper supplementary G, H, Table 3) and the method it trains."""
+
+    method: Literal["trail", "gail", "d4pgfd", "bc", "oracle"] = "trail"
+    # auto: CUDA when available, else CPU; or any torch device string ("cpu", "cuda:1").
+    device: str = "auto"
+    batch_size: int = Field(default=256, gt=0)
+    learning_rate: float = Field(default=1e-4, gt=0.0)
+    discount: float = Field(default=0.99, ge=0.0, le=1.0)
+    v_min: float = -50.0
+    v_max: float = 150.0
+    num_atoms: int = Field(default=21, ge=2)
+    target_update_period: int = Field(default=100, gt=0)
+    encoder_channels: tuple[int, int, int] = (16, 32, 32)
+    policy_hidden_sizes: tuple[int, ...] = (300, 200)
+    critic_hidden_sizes: tuple[int, ...] = (400, 300)
+    # Publish parameters to actors every this many learner steps.
+    publish_period: int = Field(default=100, gt=0)
+    seed: int = 0
+
+    @model_validator(mode="after")
+    def _support(self) -> LearnerConfig:
+        if self.v_min >= self.v_max:
+            raise ValueError(f"learner.v_min = {self.v_min}: expected v_min < v_max = {self.v_max}")
+        for key in ("encoder_channels", "policy_hidden_sizes", "critic_hidden_sizes"):
+            if any(width <= 0 for width in getattr(self, key)):
+                raise ValueError(f"learner.{key} = {list(getattr(self, key))}: expected positive widths")
+        return self
+
+
+class ReplayConfig(_Section):
+    """Shared prioritized replay with demonstrations and constraining sets."""
+
+    capacity: int = Field(default=1_000_000, gt=0)
+    # Prioritization exponent (0 = uniform) and importance-sampling exponent.
+    alpha: float = Field(default=0.6, ge=0.0)
+    beta: float = Field(default=0.4, ge=0.0, le=1.0)
+    # Share of every learner batch drawn from the demonstration table.
+    demo_fraction: float = Field(default=0.25, ge=0.0, le=1.0)
+    n_step: int = Field(default=1, gt=0)
+    # Constraining sets: the first K frames of every episode, or frames of a random policy.
+    constraint_frames: int = Field(default=10, ge=1, le=20)
+    constraint_source: Literal["early", "random"] = "early"
+    # Size of each constraining set drawn per learner batch.
+    constraint_batch_size: int = Field(default=64, gt=0)
+    min_size: int = Field(default=1000, gt=0)
+    samples_per_insert: float = Field(default=32.0, gt=0.0)
+
+
+class ActorConfig(_Section):
+    """Actor processes: exploration and actor early stopping (AES, paper section 5)."""
+
+    noise_sigma: float = Field(default=0.3, ge=0.0)
+    param_sync_period: int = Field(default=100, gt=0)
+    early_stopping: Literal["none", "adaptive", "fixed"] = "adaptive"
+    patience: int = Field(default=10, gt=0)
+    fixed_stop_step: int = Field(default=50, gt=0)
+
+
+class LaunchConfig(_Section):
+    """How a run is laid out and when it ends."""
+
+    actors: int = Field(default=2, gt=0)
+    backend: Literal["local", "ray"] = "local"
+    max_learner_steps: int = Field(default=20, gt=0)
+    max_wall_seconds: float = Field(default=300.0, gt=0.0)
+    seed: int = 0
+
+
+class Config(_Section):
+    """The whole run's configuration, one section per role."""
+
+    env: EnvConfig = Field(default_factory=EnvConfig)
+    replay: ReplayConfig = Field(default_factory=ReplayConfig)
+    learner: LearnerConfig = Field(default_factory=LearnerConfig)
+    discriminator: DiscriminatorConfig = Field(default_factory=DiscriminatorConfig)
+    actor: ActorConfig = Field(default_factory=ActorConfig)
+    launch: LaunchConfig = Field(default_factory=LaunchConfig)
+
+    @model_validator(mode="after")
+    def _batch_split(self) -> Config:
+        demos = demo_rows(self)
+        if demos < 1:
+            raise ValueError(
+                f"replay.demo_fraction = {self.replay.demo_fraction}: expected a value that gives at least one"
+                f" demonstration in a batch of {self.learner.batch_size}"
+            )
+        if self.learner.method != "bc" and demos >= self.learner.batch_size:
+            raise ValueError(
+                f"replay.demo_fraction = {self.replay.demo_fraction}: expected a value that leaves agent"
+                f" transitions in a batch of {self.learner.batch_size} for method {self.learner.method}"
+            )
+        return self
+
+
+class ConfigError(ValueError):
+    """A bad config file or override; the message is one line naming the key and the expectation."""
+
+
+def demo_rows(config: Config) -> int:
+    """How many rows of each learner batch come from the demonstration table."""
+    return round(config.learner.batch_size * config.replay.demo_fraction)
+
+
+def uses_discriminator(config: Config) -> bool:
+    """Whether the configured method trains a discriminator (GAIL-family rewards)."""
+    return config.learner.method in ("trail", "gail")
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Defaults, then the YAML file at ``path``, then ``section.key=value`` overrides, validated."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        data = _read_yaml(Path(path))
+    for override in overrides:
+        key, value = _parse_override(override)
+        _set_dotted(data, key, value)
+    return validate_config(data)
+
+
+def validate_config(data: dict[str, Any]) -> Config:
+    """Build a :class:`Config` from nested plain data, turning the first problem into a ConfigError."""
+    try:
+        return Config.model_validate(data)
+    except ValidationError as error:
+        raise ConfigError(_describe(error)) from None
+
+
+def config_to_yaml(config: Config) -> str:
+    """The fully resolved config as YAML (tuples as lists, so it loads back)."""
+    return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist: expected a YAML file")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"config file {str(path)!r} is not valid YAML{where}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {str(path)!r}: expected a mapping of sections, got {type(data).__name__}")
+    return data
+
+
+def _parse_override(override: str) -> tuple[str, Any]:
+    key, sep, text = override.partition("=")
+    if not sep or not key or any(not part for part in key.split(".")):
+        raise ConfigError(f"override {override!r}: expected section.key=value")
+    try:
+        value = yaml.safe_load(text) if text else ""
+    except yaml.YAMLError:
+        value = text
+    return key, value
+
+
+def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+    *parents, leaf = key.split(".")
+    node = data
+    for depth, part in enumerate(parents):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"override {key!r}: {'.'.join(parents[: depth + 1])} is not a section")
+        node = child
+    node[leaf] = value
+
+
+def _describe(error: ValidationError) -> str:
+    first = error.errors()[0]
+    key = ".".join(str(part) for part in first["loc"])
+    if first["type"] == "extra_forbidden":
+        section = _model_at(first["loc"][:-1])
+        known = ", ".join(section.model_fields) if section is not None else "?"
+        return f"unknown config key {key!r}: expected one of {known}"
+    message = first["msg"]
+    if first["type"] == "value_error":
+        # Our own validators already name the key and the expectation.
+        return message.removeprefix("Value error, ")
+    given = first.get("input")
+    shown = "" if isinstance(given, dict) else f" = {given!r}"
+    expected = message.removeprefix("Input should be ")
+    if expected.startswith(("greater", "less")):
+        expected = f"a value {expected}"
+    return f"config key {key!r}{shown}: expected {expected[0].lower()}{expected[1:]}"
+
+
+def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    model: type[BaseModel] = Config
+    for part in loc:
+        field = model.model_fields.get(str(part))
+        annotation = field.annotation if field is not None else None
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            return None
+        model = annotation
+    return model

@@ -1,0 +1,152 @@
+"""The learning math as pure functions of tensors: D4PG critic and policy, GAIL and TRAIL, reward, BC.
+
+Every loss is minimised. Discriminator logits are D's pre-sigmoid outputs, D(s) = sigmoid(logit), with
+expert = 1 and agent = 0. No function here holds state, reads a clock or touches a file.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+Metrics = dict[str, Tensor]
+
+
+def categorical_projection(next_probs: Tensor, rewards: Tensor, discounts: Tensor, atoms: Tensor) -> Tensor:
+    """Project the distribution on support ``rewards + discounts * atoms`` back onto ``atoms`` (C51's Phi).
+
+    ``next_probs`` [B, A] are the probabilities of the shifted atoms; ``rewards`` and ``discounts`` [B]
+    (the discount already holds gamma^n and 1 - terminal). Target points are clipped to
+    [atoms[0], atoms[-1]] and each one's mass is split linearly between its two neighbouring atoms, so an
+    exact hit puts all of it on one atom. ``atoms`` must be increasing, not necessarily evenly spaced.
+    """
+    targets = (rewards[:, None] + discounts[:, None] * atoms[None, :]).clamp(atoms[0], atoms[-1])  # [B, A]
+    # Spacing to each atom's left and right neighbour (outer atoms mirror their one neighbour).
+    gaps = atoms[1:] - atoms[:-1]
+    left = torch.cat([gaps[:1], gaps])  # [A]
+    right = torch.cat([gaps, gaps[-1:]])
+    # offset[b, i, j] = target_i - atom_j; atom j gets the hat function of the offset, in its own spacing.
+    offset = targets[:, :, None] - atoms[None, None, :]  # [B, A(i), A(j)]
+    spacing = torch.where(offset >= 0, right, left)
+    weights = (1.0 - offset.abs() / spacing).clamp(min=0.0)
+    return torch.einsum("bi,bij->bj", next_probs, weights)
+
+
+def d4pg_critic_loss(
+    logits: Tensor,
+    next_probs: Tensor,
+    rewards: Tensor,
+    discounts: Tensor,
+    atoms: Tensor,
+    weights: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Cross-entropy H(Phi(Z'), Z(s, a)) of paper Eq. 5: returns (weighted mean loss, per-example loss [B]).
+
+    ``logits`` [B, A] are the online critic's at (s_t, a_t); ``next_probs`` [B, A] the target critic's
+    probabilities at (s_{t+n}, pi'(s_{t+n})). The per-example values serve as replay priorities;
+    ``weights`` are importance-sampling weights (None = uniform).
+    """
+    target = categorical_projection(next_probs, rewards, discounts, atoms).detach()
+    per_example = -(target * logits.log_softmax(-1)).sum(-1)
+    weighted = per_example if weights is None else per_example * weights
+    return weighted.mean(), per_example.detach()
+
+
+def dpg_policy_loss(critic_logits: Tensor, atoms: Tensor) -> tuple[Tensor, Metrics]:
+    """Deterministic policy gradient loss -E[Q(s, pi(s))] with Q the distributional critic's mean (Eq. 4).
+
+    ``critic_logits`` [B, A] must be the critic evaluated at the policy's own actions, so gradients
+    flow from Q into the policy.
+    """
+    q = (critic_logits.softmax(-1) * atoms).sum(-1)
+    loss = -q.mean()
+    return loss, {"policy_loss": loss.detach(), "q_policy": q.mean().detach()}
+
+
+def _gail_terms(expert_logits: Tensor, agent_logits: Tensor) -> Tensor:
+    # -log sigmoid(e) = softplus(-e) and -log(1 - sigmoid(a)) = softplus(a): stable for any logit.
+    return F.softplus(-expert_logits).mean() + F.softplus(agent_logits).mean()
+
+
+def _discriminator_metrics(prefix: str, expert_logits: Tensor, agent_logits: Tensor, accuracy: Tensor) -> Metrics:
+    with torch.no_grad():
+        return {
+            f"{prefix}expert_score": torch.sigmoid(expert_logits).mean(),
+            f"{prefix}agent_score": torch.sigmoid(agent_logits).mean(),
+            f"{prefix}accuracy": accuracy,
+        }
+
+
+def gail_discriminator_loss(expert_logits: Tensor, agent_logits: Tensor) -> tuple[Tensor, Metrics]:
+    """GAIL's discriminator loss -(mean log D(s_E) + mean log(1 - D(s_A))), paper Eq. 1 negated.
+
+    The sum of two per-set means, so each set weighs the same whatever its size.
+    """
+    loss = _gail_terms(expert_logits, agent_logits)
+    accuracy = discriminator_accuracy(expert_logits, agent_logits)
+    return loss, {
+        "discriminator_loss": loss.detach(),
+        **_discriminator_metrics("", expert_logits, agent_logits, accuracy),
+    }
+
+
+def discriminator_accuracy(expert_logits: Tensor, agent_logits: Tensor) -> Tensor:
+    """Balanced accuracy of paper Eq. 2: 1/2 P(D(s_E) >= 1/2) + 1/2 P(D(s_A) < 1/2); logit 0 counts as expert."""
+    return 0.5 * (expert_logits >= 0).float().mean() + 0.5 * (agent_logits < 0).float().mean()
+
+
+def trail_discriminator_loss(
+    expert_logits: Tensor,
+    agent_logits: Tensor,
+    constraint_expert_logits: Tensor,
+    constraint_agent_logits: Tensor,
+    *,
+    constraint_loss: Literal["reversed", "flipped_labels"] = "reversed",
+) -> tuple[Tensor, Metrics]:
+    """TRAIL's loss gail(e, a) - 1[acc >= 1/2] * gail(ce, ca) (paper section 4, negated for minimisation).
+
+    ``acc`` is :func:`discriminator_accuracy` on the constraining sets; exactly 1/2 counts as violated and the
+    indicator carries no gradient. ``constraint_loss="flipped_labels"`` replaces the reversed (unbounded)
+    term by + 1[acc >= 1/2] * gail(ca, ce), the ordinary cross-entropy with the constraining sets' labels
+    swapped: it pushes the same way but is bounded below.
+    """
+    gail = _gail_terms(expert_logits, agent_logits)
+    accuracy = discriminator_accuracy(constraint_expert_logits, constraint_agent_logits)
+    active = (accuracy >= 0.5).float()
+    if constraint_loss == "reversed":
+        constraint = -_gail_terms(constraint_expert_logits, constraint_agent_logits)
+    elif constraint_loss == "flipped_labels":
+        constraint = _gail_terms(constraint_agent_logits, constraint_expert_logits)
+    else:
+        raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed' or 'flipped_labels'")
+    loss = gail + active * constraint
+    return loss, {
+        "discriminator_loss": loss.detach(),
+        "gail_loss": gail.detach(),
+        "constraint_active": active,
+        **_discriminator_metrics("", expert_logits, agent_logits, discriminator_accuracy(expert_logits, agent_logits)),
+        **_discriminator_metrics("constraint_", constraint_expert_logits, constraint_agent_logits, accuracy),
+    }
+
+
+def imitation_reward(logits: Tensor) -> Tensor:
+    """R(s) = -log(1 - D(s)) = softplus(logit): in [0, inf), finite for any finite logit."""
+    return F.softplus(logits)
+
+
+def bc_loss(predicted_actions: Tensor, expert_actions: Tensor) -> tuple[Tensor, Metrics]:
+    """Behaviour cloning for a deterministic policy: mean squared error to the expert's actions."""
+    loss = (predicted_actions - expert_actions).pow(2).sum(-1).mean()
+    return loss, {"bc_loss": loss.detach()}
+
+
+def gradient_penalty(logits: Tensor, inputs: list[Tensor]) -> Tensor:
+    """E ||d logit / d inputs||^2 over the batch (R1-style): keeps D smooth and its logits bounded in practice.
+
+    ``inputs`` must require grad and ``logits`` be computed from them; the penalty is differentiable.
+    """
+    grads = torch.autograd.grad(logits.sum(), inputs, create_graph=True)
+    return sum(grad.pow(2).flatten(1).sum(1) for grad in grads).mean()
