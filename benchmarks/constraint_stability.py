@@ -18,15 +18,17 @@ from trail.config import validate_config
 from trail.learner.diagnostics import spurious_feature_run
 
 VARIANTS: dict[str, dict] = {
-    "gail": {"learner": {"method": "gail"}},
-    "trail reversed (paper)": {"discriminator": {"constraint_loss": "reversed"}},
-    "trail reversed + logit_bound 10": {"discriminator": {"constraint_loss": "reversed", "logit_bound": 10.0}},
-    "trail flipped_labels": {"discriminator": {"constraint_loss": "flipped_labels"}},
+    "gail": {"learner": {"method": "gail"}, "discriminator": {"logit_bound": None}},
+    "trail reversed (paper)": {"discriminator": {"constraint_loss": "reversed", "logit_bound": None}},
+    "trail reversed + logit_bound 10 (default)": {
+        "discriminator": {"constraint_loss": "reversed", "logit_bound": 10.0}
+    },
+    "trail flipped_labels": {"discriminator": {"constraint_loss": "flipped_labels", "logit_bound": None}},
     "trail flipped_labels + logit_bound 10": {
         "discriminator": {"constraint_loss": "flipped_labels", "logit_bound": 10.0}
     },
     "trail flipped_labels + gradient_penalty 1": {
-        "discriminator": {"constraint_loss": "flipped_labels", "gradient_penalty": 1.0}
+        "discriminator": {"constraint_loss": "flipped_labels", "logit_bound": None, "gradient_penalty": 1.0}
     },
 }
 

@@ -60,11 +60,12 @@ class DiscriminatorConfig(_Section):
     input_size: int = Field(default=48, ge=8, le=512)
     # Whether D also sees proprioception; the paper's discriminator sees pixels only.
     use_proprio: bool = False
-    # How the TRAIL constraint is applied: the paper's literal reversed cross-entropy (unbounded),
-    # or the ordinary cross-entropy with the constraining sets' labels swapped (bounded below).
-    constraint_loss: Literal["reversed", "flipped_labels"] = "flipped_labels"
-    # Soft bound b on the logit, b * tanh(logit / b); null leaves logits unbounded.
-    logit_bound: float | None = Field(default=None, gt=0.0)
+    # How the TRAIL constraint is applied: the paper's reversed cross-entropy, or the ordinary
+    # cross-entropy with the constraining sets' labels swapped. The reversed term alone has no lower
+    # bound, hence the default logit bound; docs/learner.md has the measurements behind both defaults.
+    constraint_loss: Literal["reversed", "flipped_labels"] = "reversed"
+    # Soft bound b on the logit, b * tanh(logit / b) (null = unbounded); caps the reward at softplus(b).
+    logit_bound: float | None = Field(default=10.0, gt=0.0)
     # Weight of the gradient penalty E_expert ||grad_x logit||^2 (0 = off).
     gradient_penalty: float = Field(default=0.0, ge=0.0)
     spectral_norm: bool = False

@@ -140,11 +140,11 @@ def test_exported_params_are_versioned_cpu_copies():
     assert all(t.device.type == "cpu" for t in second["discriminator"].values())
 
 
-def stability_run(constraint_loss: str, steps: int) -> dict[str, float]:
+def stability_run(steps: int, **discriminator) -> dict[str, float]:
     """TRAIL on features that differ between expert and agent only in one spurious bit."""
     config = small_config(
         "trail",
-        discriminator={"constraint_loss": constraint_loss, "augment": {"enabled": False}},
+        discriminator={"augment": {"enabled": False}, **discriminator},
         replay={"constraint_batch_size": 16},
     )
     result = spurious_feature_run(config, steps)
@@ -152,17 +152,24 @@ def stability_run(constraint_loss: str, steps: int) -> dict[str, float]:
     return result
 
 
-def test_bounded_trail_keeps_logits_bounded_for_2000_steps():
+def test_default_trail_holds_the_constraint_at_half_with_bounded_logits_for_2000_steps():
+    # Default: reversed loss with logits softly bounded at 10. Measured: mean |accuracy - 1/2| 0.006.
+    result = stability_run(2000)
+    assert result["logit_abs_max"] <= 10.0
+    assert result["mean_accuracy_gap"] < 0.05
+    assert result["reward_max"] <= 10.01
+
+
+def test_flipped_labels_trail_stays_bounded_without_a_logit_bound():
     # Measured: max |logit| 9.2 over 2,000 steps (the GAIL term alone still grows them like log t).
-    result = stability_run("flipped_labels", 2000)
+    result = stability_run(2000, constraint_loss="flipped_labels", logit_bound=None)
     assert result["logit_abs_max"] < 25.0
     assert result["reward_max"] < 25.0
 
 
 def test_literal_reversed_trail_loss_diverges_on_the_same_data():
-    # The paper's objective has no lower bound: the reason the learner's default is flipped_labels.
-    # Measured: max |logit| ~3e4 after 2,000 steps, the discriminator loss near -3e4.
-    result = stability_run("reversed", 2000)
+    # The paper's objective has no lower bound. Measured: max |logit| ~3e4 after 2,000 steps.
+    result = stability_run(2000, constraint_loss="reversed", logit_bound=None)
     assert result["logit_abs_max"] > 1000.0
 
 
