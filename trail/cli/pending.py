@@ -6,7 +6,6 @@ import argparse
 import sys
 
 _PENDING = {
-    "trail-demos": "records scripted-expert demonstrations of a task as Minari datasets (Jaco tasks issue)",
     "trail-eval": "evaluates a trained policy and writes a video with discriminator scores (loop issue)",
     "trail-dashboard": "opens a run's Rerun recording with the discriminator blueprint (dashboards issue)",
     "trail-plot": "draws learning curves from metrics.jsonl (dashboards issue)",
@@ -19,10 +18,6 @@ def _pending(prog: str) -> int:
     parser.parse_known_args()
     print(f"{prog}: not available yet: {_PENDING[prog]}", file=sys.stderr)
     return 2
-
-
-def demos() -> int:
-    return _pending("trail-demos")
 
 
 def evaluate() -> int:

@@ -1,0 +1,383 @@
+"""Scripted-expert demonstrations as Minari datasets: record them in worker processes, write them, load them back.
+
+A dataset keeps only successful episodes. Each is stored losslessly (no JPEG) in Minari's HDF5 layout:
+observations (T+1 per key), actions, rewards, terminations, truncations and `infos["success"]` (T+1, the
+reset's info first). Episode metadata holds the `seed` the env was reset with and the props' `initial_poses`,
+written as flattened `initial_poses/<prop>` attributes that Minari's `get_episode_metadata` reads back as a
+nested dict; dataset metadata names the task and variant (`trail_task`, `trail_variant`).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import concurrent.futures.process
+import contextlib
+import dataclasses
+import functools
+import inspect
+import json
+import multiprocessing
+import os
+import re
+import shutil
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium.envs.registration import EnvSpec
+from minari import __version__ as minari_version
+from minari.data_collector import EpisodeBuffer
+from minari.dataset.minari_storage import MinariStorage
+
+from trail.tasks.env import ManipulationEnv
+from trail.tasks.experts import scripted_expert
+from trail.tasks.registry import gym_id, make, resolve
+
+HOLDOUT_SEED_OFFSET = 1_000_000  # holdout episodes start at seed + this, so they never share a train seed
+_POSES_KEY = "initial_poses"
+_NOT_IN_ID = ("render_mode", "render_size")  # options that change nothing that is recorded
+_ENV_DEFAULTS = {
+    name: p.default
+    for name, p in inspect.signature(ManipulationEnv.__init__).parameters.items()
+    if p.default is not inspect.Parameter.empty
+}
+
+ProgressCallback = Callable[[int, int], None]  # (episodes attempted, successful episodes kept)
+
+
+class DemoError(ValueError):
+    """A dataset that is missing, already exists, or that the expert cannot fill; the message is one line."""
+
+
+@dataclasses.dataclass
+class Episode:
+    """One demonstration as numpy arrays, ready for a replay buffer: T steps, T+1 observations."""
+
+    observations: dict[str, np.ndarray]  # key -> (T+1, ...); pixels uint8 (T+1, H, W, 3)
+    actions: np.ndarray  # (T, action_dim) float32
+    rewards: np.ndarray  # (T,) float32
+    terminations: np.ndarray  # (T,) bool
+    truncations: np.ndarray  # (T,) bool
+    successes: np.ndarray  # (T+1,) bool: info["success"] after the reset and after every step
+    seed: int  # the env was reset with this seed (and the expert seeded with it)
+    initial_poses: dict[str, list[float]]  # prop -> [x, y, z, qw, qx, qy, qz] right after the reset
+
+    def __len__(self) -> int:
+        return len(self.rewards)
+
+    @property
+    def success(self) -> bool:
+        """Solved at the last step and rewarded at least once."""
+        return bool(self.successes[-1]) and float(self.rewards.sum()) > 0.0
+
+
+@dataclasses.dataclass
+class Recording:
+    """The successful episodes of a `record` call and how many seeds it took to get them."""
+
+    episodes: list[Episode]
+    attempts: int
+
+    @property
+    def discarded(self) -> int:
+        return self.attempts - len(self.episodes)
+
+    @property
+    def success_rate(self) -> float:
+        return len(self.episodes) / max(self.attempts, 1)
+
+
+# ---- recording ------------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=4)
+def _env(task: str, variant_json: str) -> ManipulationEnv:
+    """One env per process and variant: episodes reset it with their seed, so reuse changes nothing."""
+    return make(task, **json.loads(variant_json))
+
+
+def record_episode(task: str, seed: int, variant: Mapping[str, Any] | None = None) -> Episode:
+    """Reset `task` with `seed` and run its scripted expert (seeded with `seed` too) until the env truncates."""
+    env = _env(task, json.dumps(dict(variant or {}), sort_keys=True))
+    try:
+        observation, info = env.reset(seed=seed)
+        initial_poses = {name: list(pose) for name, pose in env.unwrapped.initial_poses.items()}
+        expert = scripted_expert(env, seed=seed)
+        frames, actions, rewards, terminations, truncations = [observation], [], [], [], []
+        successes = [bool(info["success"])]
+        terminated = truncated = False
+        while not (terminated or truncated):
+            action = expert(observation)
+            observation, reward, terminated, truncated, info = env.step(action)
+            frames.append(observation)
+            actions.append(action)
+            rewards.append(reward)
+            terminations.append(terminated)
+            truncations.append(truncated)
+            successes.append(bool(info["success"]))
+    except Exception as error:
+        raise DemoError(f"{task} episode with seed {seed}: {type(error).__name__}: {error}") from error
+    return Episode(
+        observations={key: np.stack([frame[key] for frame in frames]) for key in frames[0]},
+        actions=np.asarray(actions, dtype=np.float32),
+        rewards=np.asarray(rewards, dtype=np.float32),
+        terminations=np.asarray(terminations, dtype=bool),
+        truncations=np.asarray(truncations, dtype=bool),
+        successes=np.asarray(successes, dtype=bool),
+        seed=int(seed),
+        initial_poses=initial_poses,
+    )
+
+
+def _record_in_worker(job: tuple[str, int, dict[str, Any]]) -> Episode:
+    return record_episode(*job)
+
+
+@contextlib.contextmanager
+def _episodes(task: str, seeds: range, variant: dict[str, Any], workers: int) -> Iterator[Iterator[Episode]]:
+    """Episodes of `seeds` in seed order; with workers > 1 from a process pool, stopped when the caller is done."""
+    if workers <= 1:
+        yield (record_episode(task, seed, variant) for seed in seeds)
+        return
+    # spawn, not fork: MuJoCo's GL contexts must never be copied into a child. A worker that dies raises
+    # BrokenProcessPool here instead of hanging; leaving early cancels the episodes not yet started.
+    context = multiprocessing.get_context("spawn")
+    pool = concurrent.futures.ProcessPoolExecutor(min(workers, len(seeds)), mp_context=context)
+    try:
+        yield pool.map(_record_in_worker, [(task, seed, variant) for seed in seeds])
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def record(
+    task: str,
+    episodes: int,
+    *,
+    seed: int = 0,
+    workers: int = 1,
+    variant: Mapping[str, Any] | None = None,
+    progress: ProgressCallback | None = None,
+    max_attempts: int | None = None,
+) -> Recording:
+    """The first `episodes` successful expert episodes over seeds `seed, seed + 1, ...`, recorded by `workers`.
+
+    Failed episodes are discarded; after `max_attempts` seeds (default 3 * episodes + 10) without enough
+    successes it raises `DemoError`. The result depends on `seed` only, never on `workers`.
+    """
+    if episodes < 1:
+        raise DemoError(f"episodes={episodes}: expected at least 1")
+    variant = dict(variant or {})
+    limit = max_attempts if max_attempts is not None else 3 * episodes + 10
+    kept: list[Episode] = []
+    attempts = 0
+    try:
+        with _episodes(task, range(seed, seed + limit), variant, workers) as results:
+            for episode in results:
+                attempts += 1
+                if episode.success:
+                    kept.append(episode)
+                if progress is not None:
+                    progress(attempts, len(kept))
+                if len(kept) == episodes:
+                    return Recording(kept, attempts)
+    except concurrent.futures.process.BrokenProcessPool as error:
+        raise DemoError(f"a process recording {task} died after {attempts} episodes (workers={workers})") from error
+    raise DemoError(
+        f"the scripted expert of {task} solved {len(kept)} of {attempts} episodes (seeds {seed}..{seed + limit - 1}); "
+        f"{episodes} were asked for"
+    )
+
+
+# ---- dataset ids and paths ------------------------------------------------------------------------------------
+def dataset_ids(task: str, variant: Mapping[str, Any] | None = None) -> tuple[str, str]:
+    """(train id, holdout id): `trail/<workspace>-<task>[-<option>...]/expert-v0` and `.../holdout-v0`.
+
+    Aliases resolve first and options equal to the env's defaults are left out, so equal envs share an id:
+    `jaco/lift` -> `trail/jaco-lift/...`; `jaco/lift_distracted` and `jaco/lift` with `distractors=2` ->
+    `trail/jaco-lift-distractors2/...`. Options follow in name order, integers appended to the name
+    (`distractors2`), other values after an underscore (`appearance_expert`, `seeded_from_<id>`).
+    """
+    workspace, name, options = resolve(task, dict(variant or {}))
+    parts = [f"{workspace}-{name}"]
+    for key, value in sorted(options.items()):
+        if key in _NOT_IN_ID or (key in _ENV_DEFAULTS and value == _ENV_DEFAULTS[key]) or value is None:
+            continue
+        text = re.sub(r"\W+", "_", str(value)).strip("_")
+        is_int = isinstance(value, int) and not isinstance(value, bool)
+        parts.append(f"{key}{text}" if is_int else f"{key}_{text}")
+    base = "trail/" + "-".join(parts)
+    return f"{base}/expert-v0", f"{base}/holdout-v0"
+
+
+def datasets_root(root: Path | str | None = None) -> Path:
+    """`root`, else $MINARI_DATASETS_PATH, else Minari's default `~/.minari/datasets`."""
+    if root is not None:
+        return Path(root)
+    return Path(os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets")
+
+
+def check_writable(dataset_id: str, root: Path | str | None = None, force: bool = False) -> Path:
+    """The directory `dataset_id` will be written to; raises `DemoError` if it exists and `force` is off."""
+    path = datasets_root(root) / dataset_id
+    if path.exists() and not force:
+        raise DemoError(f"dataset {path} already exists; pass --force to replace it")
+    return path
+
+
+def _data_path(dataset: str | Path, root: Path | str | None = None) -> Path:
+    """The `data/` folder of a dataset given as a directory (or its `data/` folder) or as an id under the root."""
+    path = Path(dataset).expanduser()
+    by_id = datasets_root(root) / str(dataset) / "data"
+    for candidate in (path / "data", path, by_id):
+        if (candidate / "metadata.json").is_file():
+            return candidate
+    raise DemoError(f"demonstration dataset {str(dataset)!r} not found (no directory {path}, no {by_id})")
+
+
+def _storage(dataset: str | Path, root: Path | str | None = None) -> MinariStorage:
+    path = _data_path(dataset, root)
+    try:
+        return MinariStorage.read(path)
+    except (ValueError, KeyError, OSError) as error:
+        raise DemoError(f"demonstration dataset {str(dataset)!r} at {path} cannot be read: {error}") from error
+
+
+# ---- writing --------------------------------------------------------------------------------------------------
+def write_dataset(
+    dataset_id: str,
+    episodes: Iterable[Episode],
+    root: Path | str | None = None,
+    *,
+    task: str,
+    variant: Mapping[str, Any] | None = None,
+    force: bool = False,
+    metadata: Mapping[str, Any] | None = None,
+) -> Path:
+    """Write `episodes` as Minari dataset `dataset_id` under `root` (a MINARI_DATASETS_PATH); returns its path.
+
+    The dataset is built in a hidden sibling `.<name>.tmp-<pid>` and renamed into place once complete, so an
+    interrupted write leaves nothing under the final name; with `force` an old dataset is replaced only then.
+    `metadata` adds dataset-level keys next to `trail_task` and `trail_variant`.
+    """
+    variant = dict(variant or {})
+    final = check_writable(dataset_id, root, force)
+    env = make(task, **variant)
+    observation_space, action_space = env.observation_space, env.action_space
+    env.close()
+    staging = final.with_name(f".{final.name}.tmp-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    try:
+        staging.mkdir(parents=True)
+        storage = MinariStorage.new(
+            staging / "data",
+            observation_space=observation_space,
+            action_space=action_space,
+            env_spec=EnvSpec(
+                gym_id(task),
+                entry_point="trail.tasks.registry:make",
+                kwargs={"name": task, **variant},
+                disable_env_checker=True,
+            ),
+            jpeg_encoding=False,
+        )
+        storage.update_metadata(
+            {
+                "dataset_id": dataset_id,
+                "minari_version": minari_version,
+                "algorithm_name": "trail.tasks.scripted_expert",
+                "description": f"Successful scripted-expert episodes of {task}, variant {variant}, pixels lossless.",
+                "trail_task": task,
+                "trail_variant": variant,
+                **(metadata or {}),
+            }
+        )
+        episode_metadata = []
+        for episode in episodes:
+            storage.update_episodes([_buffer(episode)])
+            episode_metadata.append({f"{_POSES_KEY}/{name}": pose for name, pose in episode.initial_poses.items()})
+        if not episode_metadata:
+            raise DemoError(f"dataset {dataset_id}: no episodes to write")
+        storage.update_episode_metadata(episode_metadata, range(len(episode_metadata)))
+        _replace(staging, final)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    _mark_namespaces(datasets_root(root), dataset_id)
+    return final
+
+
+def _buffer(episode: Episode) -> EpisodeBuffer:
+    """A Minari episode buffer built from arrays (`EpisodeBuffer.add_step_data` would import jax)."""
+    return EpisodeBuffer(
+        seed=episode.seed,
+        observations=episode.observations,
+        actions=episode.actions,
+        rewards=episode.rewards,
+        terminations=episode.terminations,
+        truncations=episode.truncations,
+        infos={"success": episode.successes},
+    )
+
+
+def _replace(staging: Path, final: Path) -> None:
+    """Rename `staging` to `final`; an existing `final` moves aside first and is deleted only afterwards."""
+    if not final.exists():
+        staging.rename(final)
+        return
+    old = final.with_name(f".{final.name}.old-{os.getpid()}")
+    shutil.rmtree(old, ignore_errors=True)
+    final.rename(old)
+    try:
+        staging.rename(final)
+    except BaseException:
+        old.rename(final)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _mark_namespaces(root: Path, dataset_id: str) -> None:
+    """Give every namespace above the dataset the metadata file `minari.list_local_namespaces` looks for."""
+    parts = dataset_id.split("/")[:-1]
+    for depth in range(1, len(parts) + 1):
+        marker = root.joinpath(*parts[:depth], "namespace_metadata.json")
+        if not marker.exists():
+            marker.write_text("{}")
+
+
+# ---- loading --------------------------------------------------------------------------------------------------
+def _poses(metadata: Mapping[str, Any], dataset: str | Path) -> dict[str, list[float]]:
+    poses = metadata.get(_POSES_KEY)
+    if not isinstance(poses, Mapping) or not poses:
+        raise DemoError(f"demonstration dataset {str(dataset)!r} has episodes without {_POSES_KEY} metadata")
+    return {name: [float(x) for x in np.asarray(pose).ravel()] for name, pose in poses.items()}
+
+
+def load_episodes(dataset: str | Path, root: Path | str | None = None) -> list[Episode]:
+    """Every episode of a dataset (an id under `root` / $MINARI_DATASETS_PATH, or a directory) as arrays."""
+    storage = _storage(dataset, root)
+    indices = range(storage.total_episodes)
+    metadata = list(storage.get_episode_metadata(indices))
+    episodes = []
+    for data, meta in zip(storage.get_episodes(indices), metadata, strict=True):
+        rewards = np.asarray(data["rewards"], dtype=np.float32)
+        successes = (data.get("infos") or {}).get("success")
+        if successes is None:  # not written by trail: success is the reward, unknown at the reset
+            successes = np.concatenate([[False], rewards > 0])
+        episodes.append(
+            Episode(
+                observations={key: np.asarray(value) for key, value in data["observations"].items()},
+                actions=np.asarray(data["actions"], dtype=np.float32),
+                rewards=rewards,
+                terminations=np.asarray(data["terminations"], dtype=bool),
+                truncations=np.asarray(data["truncations"], dtype=bool),
+                successes=np.asarray(successes, dtype=bool),
+                seed=int(meta.get("seed", -1)),
+                initial_poses=_poses(meta, dataset),
+            )
+        )
+    return episodes
+
+
+def load_initial_states(dataset: str | Path) -> list[dict[str, list[float]]]:
+    """The initial prop poses of every episode, from episode metadata only (no observations are read)."""
+    storage = _storage(dataset)
+    return [_poses(meta, dataset) for meta in storage.get_episode_metadata(range(storage.total_episodes))]

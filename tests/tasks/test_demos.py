@@ -1,0 +1,248 @@
+"""Demonstration datasets: record, write (atomically, refusing to overwrite), read back with Minari and trail."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+from pathlib import Path
+
+import minari
+import numpy as np
+import pytest
+
+from trail.cli import demos as cli
+from trail.tasks import demos, make
+
+TASK = "jaco/lift"
+VARIANT = {"episode_length": 100}  # the lift expert succeeds well within 100 steps; keeps the file fast
+TRAIN_ID, HOLDOUT_ID = demos.dataset_ids(TASK, VARIANT)
+
+
+@pytest.fixture(scope="module")
+def recording() -> demos.Recording:
+    return demos.record(TASK, 3, seed=0, variant=VARIANT)
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory, recording: demos.Recording) -> Path:
+    root = tmp_path_factory.mktemp("datasets")
+    demos.write_dataset(TRAIN_ID, recording.episodes, root, task=TASK, variant=VARIANT)
+    return root
+
+
+def _assert_same(loaded: demos.Episode, recorded: demos.Episode) -> None:
+    assert loaded.observations.keys() == recorded.observations.keys()
+    for key, value in recorded.observations.items():
+        assert loaded.observations[key].dtype == value.dtype
+        np.testing.assert_array_equal(loaded.observations[key], value, err_msg=key)
+    for field in ("actions", "rewards", "terminations", "truncations", "successes"):
+        np.testing.assert_array_equal(getattr(loaded, field), getattr(recorded, field), err_msg=field)
+    assert (loaded.seed, loaded.initial_poses) == (recorded.seed, recorded.initial_poses)
+
+
+def _hidden(root: Path) -> list[Path]:
+    return [path for path in root.rglob(".*") if path.is_dir()]
+
+
+def test_recorded_episodes_are_successful_and_well_formed(recording: demos.Recording) -> None:
+    assert [e.seed for e in recording.episodes] == [0, 1, 2]
+    assert recording.attempts == 3 and recording.discarded == 0
+    for episode in recording.episodes:
+        assert episode.success and len(episode) == 100
+        assert episode.observations["pixels_front"].shape == (101, 64, 64, 3)
+        assert episode.observations["pixels_front"].dtype == np.uint8
+        assert episode.actions.shape == (100, 9) and episode.actions.dtype == np.float32
+        assert episode.truncations[-1] and not episode.truncations[:-1].any() and not episode.terminations.any()
+        assert episode.successes.shape == (101,)
+        np.testing.assert_array_equal(episode.rewards, episode.successes[1:].astype(np.float32))
+
+
+def test_minari_loads_the_dataset(root: Path, recording: demos.Recording, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    dataset = minari.load_dataset(TRAIN_ID)
+    assert dataset.total_episodes == 3 and dataset.total_steps == 300
+    metadata = dataset.storage.metadata
+    assert metadata["jpeg_encoding"] is False
+    assert (metadata["trail_task"], metadata["trail_variant"]) == (TASK, VARIANT)
+    assert dataset.env_spec.kwargs == {"name": TASK, **VARIANT}
+    for episode, recorded, meta in zip(
+        dataset.iterate_episodes(), recording.episodes, dataset.storage.get_episode_metadata(range(3)), strict=True
+    ):
+        np.testing.assert_array_equal(episode.observations["pixels_front"], recorded.observations["pixels_front"])
+        np.testing.assert_array_equal(episode.actions, recorded.actions)
+        np.testing.assert_array_equal(episode.infos["success"], recorded.successes)
+        assert meta["seed"] == recorded.seed
+        assert {k: list(v) for k, v in meta["initial_poses"].items()} == recorded.initial_poses
+    assert TRAIN_ID in minari.list_local_datasets()
+
+
+def test_load_episodes_round_trips_by_id_and_by_path(root: Path, recording: demos.Recording) -> None:
+    by_id = demos.load_episodes(TRAIN_ID, root)
+    by_path = demos.load_episodes(root / TRAIN_ID)
+    assert len(by_id) == len(by_path) == 3
+    for loaded, again, recorded in zip(by_id, by_path, recording.episodes, strict=True):
+        _assert_same(loaded, recorded)
+        _assert_same(again, recorded)
+
+
+def test_a_reset_with_the_recorded_seed_reproduces_the_first_observation(recording: demos.Recording) -> None:
+    env = make(TASK, **VARIANT)
+    for episode in recording.episodes[:2]:
+        observation, _ = env.reset(seed=episode.seed)
+        assert env.unwrapped.initial_poses == episode.initial_poses
+        for key, value in observation.items():
+            np.testing.assert_array_equal(episode.observations[key][0], value, err_msg=key)
+    env.close()
+
+
+def test_initial_states_seed_a_new_env(root: Path, recording: demos.Recording, monkeypatch: pytest.MonkeyPatch) -> None:
+    recorded = [e.initial_poses for e in recording.episodes]
+    assert demos.load_initial_states(str(root / TRAIN_ID)) == recorded
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    assert demos.load_initial_states(TRAIN_ID) == recorded
+    env = make(TASK, seeded_from=TRAIN_ID)
+    for seed in range(3):
+        env.reset(seed=seed)
+        poses = env.unwrapped.initial_poses
+        assert any(
+            all(np.allclose(poses[name], pose, atol=1e-9) for name, pose in state.items()) for state in recorded
+        ), poses
+    env.close()
+
+
+def test_a_missing_dataset_is_a_one_line_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    with pytest.raises(demos.DemoError, match="trail/jaco-none/expert-v0") as error:
+        demos.load_initial_states("trail/jaco-none/expert-v0")
+    assert "\n" not in str(error.value)
+    with pytest.raises(demos.DemoError, match="not found"):
+        make(TASK, seeded_from=str(tmp_path / "nowhere"))
+
+
+def test_dataset_ids_name_the_task_and_variant() -> None:
+    assert demos.dataset_ids("jaco/lift") == ("trail/jaco-lift/expert-v0", "trail/jaco-lift/holdout-v0")
+    assert demos.dataset_ids("jaco/lift", {"distractors": 0, "render_mode": "rgb_array"}) == demos.dataset_ids(TASK)
+    assert demos.dataset_ids("jaco/lift_distracted") == demos.dataset_ids(TASK, {"distractors": 2})
+    train, _ = demos.dataset_ids("jaco/lift", {"distractors": 2, "appearance": "expert"})
+    assert train == "trail/jaco-lift-appearance_expert-distractors2/expert-v0"
+    assert demos.dataset_ids("jaco/stack_banana")[0] == "trail/jaco-stack_banana/expert-v0"
+
+
+def test_write_refuses_to_overwrite_unless_forced(tmp_path: Path, recording: demos.Recording) -> None:
+    demos.write_dataset(TRAIN_ID, recording.episodes[:1], tmp_path, task=TASK, variant=VARIANT)
+    with pytest.raises(demos.DemoError, match="--force") as error:
+        demos.write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT)
+    assert str(tmp_path / TRAIN_ID) in str(error.value) and "\n" not in str(error.value)
+    assert len(demos.load_episodes(TRAIN_ID, tmp_path)) == 1
+    demos.write_dataset(TRAIN_ID, recording.episodes[1:], tmp_path, task=TASK, variant=VARIANT, force=True)
+    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [1, 2]
+    assert _hidden(tmp_path) == []
+
+
+def test_an_interrupted_write_leaves_no_dataset(
+    tmp_path: Path, recording: demos.Recording, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real_buffer, calls = demos._buffer, []
+
+    def interrupted(episode: demos.Episode):
+        calls.append(episode.seed)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_buffer(episode)
+
+    monkeypatch.setattr(demos, "_buffer", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        demos.write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT)
+    assert not (tmp_path / TRAIN_ID).exists() and _hidden(tmp_path) == []
+
+    monkeypatch.setattr(demos, "_buffer", real_buffer)
+    demos.write_dataset(TRAIN_ID, recording.episodes[:1], tmp_path, task=TASK, variant=VARIANT)
+    monkeypatch.setattr(demos, "_buffer", interrupted)
+    calls.clear()
+    with pytest.raises(KeyboardInterrupt):
+        demos.write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT, force=True)
+    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [0]  # the old dataset is untouched
+    assert _hidden(tmp_path) == []
+
+
+def test_record_discards_failures_and_gives_up_after_the_cap(
+    recording: demos.Recording, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    template = recording.episodes[0]
+
+    def fake(task: str, seed: int, variant: dict) -> demos.Episode:
+        successes = template.successes.copy()
+        successes[-1] = seed % 3 != 1  # every third seed fails
+        return demos.Episode(**{**template.__dict__, "seed": seed, "successes": successes})
+
+    monkeypatch.setattr(demos, "record_episode", fake)
+    progress: list[tuple[int, int]] = []
+    result = demos.record(TASK, 4, seed=10, progress=lambda *counts: progress.append(counts))
+    assert [e.seed for e in result.episodes] == [11, 12, 14, 15]
+    assert (result.attempts, result.discarded) == (6, 2) and progress[-1] == (6, 4)
+    with pytest.raises(demos.DemoError, match="solved 2 of 3"):
+        demos.record(TASK, 3, seed=0, max_attempts=3)
+    with pytest.raises(demos.DemoError, match="episodes=0"):
+        demos.record(TASK, 0)
+
+
+def test_two_workers_record_the_same_episodes(recording: demos.Recording) -> None:
+    result = demos.record(TASK, 2, seed=0, workers=2, variant=VARIANT)
+    for parallel, serial in zip(result.episodes, recording.episodes[:2], strict=True):
+        _assert_same(parallel, serial)
+
+
+def test_cli_records_both_splits_and_respects_force(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--task", TASK, "--episodes", "2", "--holdout", "1", "--out", str(tmp_path), "--set", "episode_length=100"]
+    assert cli.main(argv) == 0
+    summary = capsys.readouterr().out.strip().splitlines()[-1]
+    assert TRAIN_ID in summary and HOLDOUT_ID in summary and "discarded 0" in summary
+    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [0, 1]
+    assert [e.seed for e in demos.load_episodes(HOLDOUT_ID, tmp_path)] == [demos.HOLDOUT_SEED_OFFSET]
+    meta = json.loads((tmp_path / HOLDOUT_ID / "data" / "metadata.json").read_text())
+    assert meta["trail_first_seed"] == demos.HOLDOUT_SEED_OFFSET
+
+    before = (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes()
+    assert cli.main(argv) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "--force" in error and str(tmp_path / TRAIN_ID) in error
+    assert (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes() == before
+    assert cli.main([*argv, "--seed", "5", "--force"]) == 0
+    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [5, 6]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--task", "jaco/nope"],
+        ["--task", TASK, "--episodes", "0"],
+        ["--task", TASK, "--episodes", "many"],
+        ["--task", TASK, "--holdout", "-1"],
+        ["--task", TASK, "--set", "distractors"],
+        ["--task", TASK, "--set", "colour=red"],
+        ["--task", TASK, "--set", "distractors=99"],
+    ],
+)
+def test_cli_bad_input_exits_2_and_touches_nothing(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    assert cli.main([*argv, "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("trail-demos: error:") and captured.err.count("\n") == 1
+    assert captured.out == "" and not out.exists()
+
+
+def test_cli_preview_renders_instead_of_recording(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    calls = []
+    preview = types.ModuleType("trail.tasks.preview")
+    preview.render_preview = lambda tasks, path: calls.append((tasks, path))
+    monkeypatch.setitem(sys.modules, "trail.tasks.preview", preview)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    path = tmp_path / "preview.png"
+    assert cli.main(["--task", TASK, "--set", "distractors=2", "--preview", str(path)]) == 0
+    assert calls == [([(TASK, {"distractors": 2})], path)]
+    assert str(path) in capsys.readouterr().out and not (tmp_path / "datasets").exists()
