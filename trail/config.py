@@ -111,12 +111,14 @@ class ReplayConfig(_Section):
     beta: float = Field(default=0.4, ge=0.0, le=1.0)
     # Share of every learner batch drawn from the demonstration table.
     demo_fraction: float = Field(default=0.25, ge=0.0, le=1.0)
+    # Demonstrations are sampled uniformly unless this is on (then with the agent table's alpha and beta).
+    demo_prioritized: bool = False
     n_step: int = Field(default=1, gt=0)
     # Constraining sets: the first K frames of every episode, or frames of a random policy.
     constraint_frames: int = Field(default=10, ge=1, le=20)
     constraint_source: Literal["early", "random"] = "early"
-    # Size of each constraining set drawn per learner batch.
-    constraint_batch_size: int = Field(default=64, gt=0)
+    # Size of each constraining set drawn per learner batch (0: none, for methods without TRAIL sets).
+    constraint_batch_size: int = Field(default=64, ge=0)
     min_size: int = Field(default=1000, gt=0)
     samples_per_insert: float = Field(default=32.0, gt=0.0)
 

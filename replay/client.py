@@ -1,0 +1,215 @@
+"""`ReplayClient`, what actors and the learner see, and its local backend over shared memory.
+
+The owner (the launcher) creates the shared tables and passes `handle` to actor and learner processes at
+start; actors `connect` and `insert` chunks, the learner `connect`s with its demonstrations and samples.
+Only the owner unlinks the shared memory: on `close`, at interpreter exit, on SIGTERM, and (through
+Python's resource tracker) when it is killed outright.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import dataclasses
+import signal
+import weakref
+from collections.abc import Iterable
+from typing import Any, Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+
+from trail.config import ReplayConfig
+from trail.replay.sampler import ReplaySampler, SampledBatch, SampleKeys
+from trail.replay.storage import Chunk, EpisodeStorage, StorageHandle, slot_fields
+
+TABLES = ("agent", "random_expert", "random_agent")  # shared tables actors write; demos live with the learner
+
+
+@runtime_checkable
+class ReplayClient(Protocol):
+    """The replay as actors and the learner use it, whatever the backend."""
+
+    def insert(self, chunk: Chunk, table: str = "agent") -> None: ...
+
+    def sample(self, batch_size: int) -> SampledBatch: ...
+
+    def update_priorities(self, keys: SampleKeys, priorities: np.ndarray) -> None: ...
+
+    def size(self) -> int: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayHandle:
+    """Picklable description of a local replay, passed to `Process(args=...)`."""
+
+    config: ReplayConfig
+    tables: dict[str, StorageHandle]
+
+
+def episode_chunks(
+    observations: dict[str, np.ndarray],
+    actions: np.ndarray,
+    rewards: np.ndarray,
+    *,
+    episode: int,
+    terminated: bool = False,
+    actor: int = 0,
+    version: int = 0,
+    chunk_size: int | None = None,
+) -> list[Chunk]:
+    """A whole episode (T actions, T + 1 observations) as chunks of at most `chunk_size` transitions."""
+    steps = len(actions)
+    size = steps if chunk_size is None else chunk_size
+    chunks = []
+    for start in range(0, max(steps, 1), max(size, 1)):
+        stop = min(start + size, steps)
+        final = stop == steps
+        frames = slice(start, stop + int(final))
+        chunks.append(
+            Chunk({k: v[frames] for k, v in observations.items()}, actions[start:stop], rewards[start:stop],
+                  episode=episode, first_step=start, actor=actor, versions=version, final=final,
+                  terminated=terminated and final)
+        )  # fmt: skip
+    return chunks
+
+
+class LocalReplay:
+    """`ReplayClient` over shared-memory tables on one machine; demos in the learner's local memory."""
+
+    def __init__(
+        self,
+        config: ReplayConfig,
+        tables: dict[str, EpisodeStorage],
+        *,
+        owner: bool,
+        discount: float = 0.99,
+        seed: int = 0,
+    ):
+        self.config, self.tables, self.owner = config, tables, owner
+        self.discount, self.seed = discount, seed
+        self.demos: EpisodeStorage | None = None
+        self._sampler: ReplaySampler | None = None
+        self._closed = False
+        if owner:
+            if not _OWNED:
+                _install_cleanup()
+            _OWNED.add(self)
+
+    # ---- construction ---------------------------------------------------------------------------------------
+    @classmethod
+    def create(
+        cls,
+        config: ReplayConfig,
+        observation_space: gym.spaces.Dict,
+        action_space: gym.spaces.Box,
+        *,
+        random_capacity: int = 0,
+        discount: float = 0.99,
+        seed: int = 0,
+    ) -> LocalReplay:
+        """The owner: allocates the agent table (`config.capacity` frames) and, if asked, random-policy tables."""
+        fields = slot_fields(observation_space, int(np.prod(action_space.shape)))
+        tables = {"agent": EpisodeStorage(fields, config.capacity, shared=True)}
+        if random_capacity:
+            for name in ("random_expert", "random_agent"):
+                tables[name] = EpisodeStorage(fields, random_capacity, shared=True)
+        return cls(config, tables, owner=True, discount=discount, seed=seed)
+
+    @property
+    def handle(self) -> ReplayHandle:
+        return ReplayHandle(self.config, {name: storage.handle for name, storage in self.tables.items()})
+
+    @classmethod
+    def connect(cls, handle: ReplayHandle, *, discount: float = 0.99, seed: int = 0) -> LocalReplay:
+        """Attach to an owner's tables from another process."""
+        tables = {name: EpisodeStorage.attach(h) for name, h in handle.tables.items()}
+        return cls(handle.config, tables, owner=False, discount=discount, seed=seed)
+
+    def add_demonstrations(self, episodes: Iterable[Any]) -> int:
+        """Fill the (never evicted) demo table from episodes with `observations`, `actions`, `rewards`."""
+        if self._sampler is not None:
+            raise RuntimeError("add demonstrations before the first sample")
+        episodes = list(episodes)
+        if not episodes:
+            raise ValueError("no demonstration episodes given")
+        frames = sum(len(e.actions) + 1 for e in episodes)
+        self.demos = EpisodeStorage(self.tables["agent"].fields, frames)
+        for i, episode in enumerate(episodes):
+            for chunk in episode_chunks(episode.observations, episode.actions, episode.rewards, episode=-(i + 1)):
+                self.demos.insert(chunk)
+        return len(episodes)
+
+    def add_demonstrations_from(self, datasets: Iterable[str], root: str | None = None) -> int:
+        """Fill the demo table from Minari datasets written by `trail-demos` (ids or directories)."""
+        from trail.tasks.demos import load_episodes  # Minari is only imported when demos are asked for
+
+        return self.add_demonstrations(e for dataset in datasets for e in load_episodes(dataset, root))
+
+    # ---- ReplayClient ---------------------------------------------------------------------------------------
+    def insert(self, chunk: Chunk, table: str = "agent") -> None:
+        if table not in self.tables:
+            raise KeyError(f"replay table {table!r} does not exist; tables: {', '.join(self.tables)}")
+        self.tables[table].insert(chunk)
+
+    @property
+    def sampler(self) -> ReplaySampler:
+        if self._sampler is None:
+            self._sampler = ReplaySampler(
+                self.config, self.tables["agent"], discount=self.discount, demos=self.demos,
+                random_expert=self.tables.get("random_expert"), random_agent=self.tables.get("random_agent"),
+                seed=self.seed,
+            )  # fmt: skip
+        return self._sampler
+
+    def sample(self, batch_size: int) -> SampledBatch:
+        return self.sampler.sample(batch_size)
+
+    def update_priorities(self, keys: SampleKeys, priorities: np.ndarray) -> None:
+        self.sampler.update_priorities(keys, priorities)
+
+    def size(self) -> int:
+        """Sampleable agent transitions (as of the last refresh when sampling here, else frames committed)."""
+        if self._sampler is not None:
+            self._sampler.refresh()
+            return self._sampler.size
+        storage = self.tables["agent"]
+        return min(storage.reserved(), storage.capacity)
+
+    # ---- lifetime -------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._sampler = None
+        for storage in self.tables.values():
+            storage.close()
+        _OWNED.discard(self)
+
+    def __enter__(self) -> LocalReplay:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+_OWNED: weakref.WeakSet[LocalReplay] = weakref.WeakSet()
+
+
+def _close_owned() -> None:
+    for replay in list(_OWNED):
+        replay.close()
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    _close_owned()
+    signal.signal(signum, signal.SIG_DFL)
+    signal.raise_signal(signum)
+
+
+def _install_cleanup() -> None:
+    """Unlink owned tables at exit and on SIGTERM (only from the main thread, only over the default handler)."""
+    atexit.register(_close_owned)
+    with contextlib.suppress(ValueError):  # not the main thread: atexit still covers normal exit
+        if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
+            signal.signal(signal.SIGTERM, _on_sigterm)

@@ -1,0 +1,179 @@
+"""The sampler's view of one storage: which slots are sampleable transitions, their links and priorities.
+
+Only the sampling process keeps this state, so the priority trees need no locks. `refresh` catches up
+with the storage: it forgets slots that writers have since reserved for overwriting (FIFO eviction),
+links each newly committed chunk to the previous chunk of its episode, and makes a transition
+sampleable once every frame its N-step target needs has been committed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from trail.replay.storage import FINAL, FRAME, EpisodeStorage
+from trail.replay.sum_tree import SumTree
+
+PRIORITY_EPSILON = 1e-6  # keeps a transition with zero TD error sampleable
+
+
+@dataclasses.dataclass(frozen=True)
+class Chain:
+    """N-step structure of sampled transitions: which slots hold s_{t+1..t+n} and how to discount them."""
+
+    reward_slots: np.ndarray  # [B, N] slots of s_{t+1}, ..., s_{t+N} (the final frame repeated past the end)
+    bootstrap: np.ndarray  # [B] slot of the bootstrap state s_{t+k}, k <= N
+    reward_discount: np.ndarray  # [B, N] gamma^j while inside the episode, else 0
+    env_reward: np.ndarray  # [B, N]
+    discount: np.ndarray  # [B] gamma^k, 0 if the episode terminated within the N steps
+
+
+class TableIndex:
+    """Priorities (`alpha` applied) over the ready transitions of `storage`, plus its early-frame set."""
+
+    def __init__(self, storage: EpisodeStorage, n_step: int, early_frames: int, alpha: float):
+        capacity = storage.capacity
+        self.storage, self.n_step, self.early_frames, self.alpha = storage, n_step, early_frames, alpha
+        self.next = np.full(capacity, -1, np.int64)  # slot of the next frame of the same episode
+        self.position = np.full(capacity, -1, np.int64)  # absolute position of the frame a slot holds now
+        self.ready = np.zeros(capacity, bool)
+        self.priorities = SumTree(capacity)
+        self.early = SumTree(capacity)  # weight 1 on the first `early_frames` frames of every episode
+        self.max_priority = 1.0
+        self.commits_seen = 0
+        self.alive_from = 0  # absolute positions below this are evicted
+        self._open: dict[int, tuple[int, int]] = {}  # episode -> (last slot, its position) while it continues
+        self._pending: dict[int, np.ndarray] = {}  # episode -> transition slots waiting for later frames
+
+    @property
+    def size(self) -> int:
+        """Sampleable transitions."""
+        return int(self.ready.sum())
+
+    @property
+    def early_size(self) -> int:
+        return round(self.early.total)
+
+    # ---- catching up with writers ---------------------------------------------------------------------------
+    def refresh(self) -> None:
+        self._evict(self.storage.reserved())
+        rows, self.commits_seen = self.storage.commits_since(self.commits_seen)
+        for start, frames in rows:
+            if start >= self.alive_from:
+                self._add_chunk(int(start), int(frames))
+        self._evict(self.storage.reserved())  # chunks overwritten while we read them are dropped again
+
+    def _evict(self, reserved: int) -> None:
+        alive_from = max(self.alive_from, reserved - self.storage.capacity)
+        if alive_from <= self.alive_from:
+            return
+        count = min(alive_from - self.alive_from, self.storage.capacity)
+        slots = (self.alive_from + np.arange(count)) % self.storage.capacity
+        self.alive_from = alive_from
+        slots = slots[self.position[slots] >= 0]
+        self.position[slots] = -1
+        self.next[slots] = -1
+        self.ready[slots] = False
+        self.priorities.update(slots, 0.0)
+        self.early.update(slots, 0.0)
+
+    def _add_chunk(self, start: int, frames: int) -> None:
+        arrays = self.storage.arrays
+        first = start % self.storage.capacity
+        slots = np.arange(first, first + frames)
+        self.position[slots] = start + np.arange(frames)
+        self.next[slots[:-1]] = slots[1:]
+        self.next[slots[-1]] = -1
+        episode = int(arrays["episode"][first])
+        previous = self._open.pop(episode, None)
+        if previous is not None and self.position[previous[0]] == previous[1]:
+            self.next[previous[0]] = first
+        kind = arrays["kind"][slots]
+        if kind[-1] != FINAL:
+            self._open[episode] = (int(slots[-1]), start + frames - 1)
+        early = slots[arrays["step"][slots] < self.early_frames]
+        self.early.update(early, 1.0)
+        waiting = self._pending.pop(episode, np.empty(0, np.int64))
+        waiting = waiting[self.position[waiting] >= 0]
+        candidates = np.concatenate([waiting, slots[kind == FRAME]])
+        complete = self._complete(candidates)
+        newly = candidates[complete]
+        self.ready[newly] = True
+        self.priorities.update(newly, self.max_priority)
+        if (~complete).any():
+            self._pending[episode] = candidates[~complete]
+
+    def _complete(self, slots: np.ndarray) -> np.ndarray:
+        """Whether every frame of each transition's N-step window is linked (or the episode ended first)."""
+        kind = self.storage.arrays["kind"]
+        ok = np.ones(len(slots), bool)
+        current = slots
+        for _ in range(self.n_step):
+            moving = kind[current] == FRAME
+            following = self.next[current]
+            ok &= ~moving | (following >= 0)
+            current = np.where(moving & (following >= 0), following, current)
+        return ok
+
+    # ---- sampling -------------------------------------------------------------------------------------------
+    def sample(self, count: int, generator: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """`count` ready slots drawn by priority, and each one's sampling probability."""
+        slots = self.priorities.sample(count, generator)
+        return slots, self.priorities.get(slots) / self.priorities.total
+
+    def sample_early(self, count: int, generator: np.random.Generator) -> np.ndarray:
+        """`count` slots drawn uniformly from the first `early_frames` frames of the stored episodes."""
+        return self.early.sample(count, generator)
+
+    def update(self, slots: np.ndarray, positions: np.ndarray, priorities: np.ndarray) -> None:
+        """New priorities (|TD| or loss values, before `alpha`) for slots that still hold the sampled frames."""
+        keep = (self.position[slots] == positions) & self.ready[slots]
+        if not keep.any():
+            return
+        values = (np.abs(np.asarray(priorities, np.float64)[keep]) + PRIORITY_EPSILON) ** self.alpha
+        self.priorities.update(slots[keep], values)
+        self.max_priority = max(self.max_priority, float(values.max()))
+
+    def chain(self, slots: np.ndarray, discount: float) -> Chain:
+        """The N-step window of each sampled transition (slots must be ready)."""
+        arrays, n = self.storage.arrays, self.n_step
+        kind, reward, terminated = arrays["kind"], arrays["reward"], arrays["terminated"]
+        reward_slots = np.empty((len(slots), n), np.int64)
+        reward_discount = np.zeros((len(slots), n), np.float32)
+        env_reward = np.zeros((len(slots), n), np.float32)
+        bootstrap_discount = np.ones(len(slots), np.float32)
+        current = slots
+        for j in range(n):
+            moving = kind[current] == FRAME
+            reward_discount[:, j] = np.where(moving, discount**j, 0.0)
+            env_reward[:, j] = np.where(moving, reward[current], 0.0)
+            current = np.where(moving, self.next[current], current)
+            bootstrap_discount = np.where(moving, bootstrap_discount * discount, bootstrap_discount)
+            reward_slots[:, j] = current
+        ended = (kind[current] == FINAL) & terminated[current]
+        return Chain(reward_slots, current, reward_discount, env_reward, np.where(ended, 0.0, bootstrap_discount))
+
+    # ---- checkpoints ----------------------------------------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        open_items = np.array([(e, s, p) for e, (s, p) in self._open.items()], np.int64).reshape(-1, 3)
+        pending_episodes = np.array([e for e, v in self._pending.items() for _ in v], np.int64)
+        pending_slots = np.concatenate([*self._pending.values(), np.empty(0, np.int64)])
+        scalars = np.array([self.commits_seen, self.alive_from], np.int64)
+        return {
+            "next": self.next, "position": self.position, "ready": self.ready, "scalars": scalars,
+            "priorities": self.priorities.state(), "early": self.early.state(),
+            "max_priority": np.array(self.max_priority), "open": open_items,
+            "pending_episodes": pending_episodes, "pending_slots": pending_slots,
+        }  # fmt: skip
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        self.next[:], self.position[:], self.ready[:] = state["next"], state["position"], state["ready"]
+        self.commits_seen, self.alive_from = (int(x) for x in state["scalars"])
+        self.priorities.load_state(state["priorities"])
+        self.early.load_state(state["early"])
+        self.max_priority = float(state["max_priority"])
+        self._open = {int(e): (int(s), int(p)) for e, s, p in state["open"]}
+        self._pending = {}
+        for episode in np.unique(state["pending_episodes"]):
+            self._pending[int(episode)] = state["pending_slots"][state["pending_episodes"] == episode]

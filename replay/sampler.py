@@ -1,0 +1,231 @@
+"""Mixed learner batches: prioritized agent transitions + demonstrations, N-step targets, constraining sets.
+
+Frames are gathered with `np.take(..., out=, mode="clip")` straight from (shared) storage into batch
+buffers allocated once (pinned when CUDA is present); the returned `Batch` tensors are views of those
+buffers, valid until the sample after next (two buffer sets alternate).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import torch
+
+from trail.batch import Batch
+from trail.config import ReplayConfig
+from trail.replay.index import TableIndex
+from trail.replay.storage import EpisodeStorage
+
+AGENT, DEMO = 0, 1
+
+
+class ReplayError(RuntimeError):
+    """The replay cannot serve a request (empty table, missing demos); the message is one line."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SampleKeys:
+    """Where each batch row came from, so the learner's priorities go back to the right slots."""
+
+    table: np.ndarray  # [B] AGENT or DEMO
+    slots: np.ndarray  # [B]
+    positions: np.ndarray  # [B] absolute positions: a slot overwritten since sampling is not updated
+
+
+@dataclasses.dataclass(frozen=True)
+class SampledBatch:
+    batch: Batch
+    keys: SampleKeys
+
+
+class _Buffers:
+    """Preallocated numpy arrays (and their torch views) for one batch layout."""
+
+    def __init__(self, storage: EpisodeStorage, rows: dict[str, int], n_step: int, pin: bool):
+        self.numpy: dict[str, dict[str, np.ndarray]] = {}
+        self.torch: dict[str, dict[str, torch.Tensor]] = {}
+        for role, count in rows.items():
+            self.numpy[role], self.torch[role] = {}, {}
+            for name, array in storage.arrays.items():
+                if not name.startswith("obs."):
+                    continue
+                shape = (count, n_step, *array.shape[1:]) if role == "reward" else (count, *array.shape[1:])
+                tensor = torch.empty(shape, dtype=torch.from_numpy(array[:1]).dtype, pin_memory=pin)
+                self.torch[role][name[4:]], self.numpy[role][name[4:]] = tensor, tensor.numpy()
+
+
+def _gather(storage: EpisodeStorage, slots: np.ndarray, out: dict[str, np.ndarray]) -> None:
+    flat = slots.ravel()
+    for key, target in out.items():
+        source = storage.arrays[f"obs.{key}"]
+        np.take(source, flat, axis=0, out=target.reshape(len(flat), *source.shape[1:]), mode="clip")
+
+
+class ReplaySampler:
+    """Samples `Batch`es from an agent table, an optional demo table and optional random-policy tables."""
+
+    def __init__(
+        self,
+        config: ReplayConfig,
+        agent: EpisodeStorage,
+        *,
+        discount: float,
+        demos: EpisodeStorage | None = None,
+        random_expert: EpisodeStorage | None = None,
+        random_agent: EpisodeStorage | None = None,
+        seed: int = 0,
+        pin_memory: bool | None = None,
+    ):
+        self.config, self.discount = config, discount
+        k = config.constraint_frames
+        self.agent = TableIndex(agent, config.n_step, k, config.alpha)
+        demo_alpha = config.alpha if config.demo_prioritized else 0.0
+        self.demos = TableIndex(demos, config.n_step, k, demo_alpha) if demos is not None else None
+        # Random-policy constraining sets use every frame of those episodes.
+        big = np.iinfo(np.int32).max
+        self.random = {
+            role: TableIndex(storage, 1, big, 0.0)
+            for role, storage in (("expert", random_expert), ("agent", random_agent))
+            if storage is not None
+        }
+        self.generator = np.random.default_rng(seed)
+        self.pin_memory = torch.cuda.is_available() if pin_memory is None else pin_memory
+        self._buffers: dict[tuple[int, int, int], list[_Buffers]] = {}
+        self._flip = 0
+
+    def refresh(self) -> None:
+        for index in (self.agent, self.demos, *self.random.values()):
+            if index is not None:
+                index.refresh()
+
+    @property
+    def size(self) -> int:
+        """Sampleable agent transitions."""
+        return self.agent.size
+
+    def sample(self, batch_size: int, constraint_size: int | None = None) -> SampledBatch:
+        """A batch with `demo_fraction` demo rows (when a demo table exists) and, if asked, constraining sets."""
+        self.refresh()
+        n_demo = round(batch_size * self.config.demo_fraction) if self.demos is not None else 0
+        n_agent = batch_size - n_demo
+        if n_agent and self.agent.size == 0:
+            raise ReplayError("replay has no sampleable agent transitions yet")
+        if n_demo and self.demos.size == 0:
+            raise ReplayError("the demonstration table is empty")
+        n_constraint = self.config.constraint_batch_size if constraint_size is None else constraint_size
+        for _ in range(100):  # a writer overwrote sampled slots mid-gather: draw again (rare)
+            sampled = self._try(batch_size, n_agent, n_demo, n_constraint)
+            if sampled is not None:
+                return sampled
+            self.refresh()
+        raise ReplayError("replay writers overwrote every sample for 100 attempts; capacity is too small")
+
+    def _try(self, batch_size: int, n_agent: int, n_demo: int, n_constraint: int) -> SampledBatch | None:
+        n = self.config.n_step
+        key = (batch_size, n_constraint, n)
+        if key not in self._buffers:
+            rows = {"obs": batch_size, "next": batch_size, "expert": n_constraint, "agent": n_constraint}
+            if n > 1:
+                rows["reward"] = batch_size
+            self._buffers[key] = [_Buffers(self.agent.storage, rows, n, self.pin_memory) for _ in range(2)]
+        buffers = self._buffers[key][self._flip]
+        self._flip ^= 1
+
+        parts = [(AGENT, self.agent, n_agent), (DEMO, self.demos, n_demo)]
+        tables, slot_parts, position_parts, weights, chains, actions = [], [], [], [], [], []
+        row = 0
+        for table_id, index, count in parts:
+            if not count:
+                continue
+            slots, probability = index.sample(count, self.generator)
+            weight = (index.size * probability) ** (-self.config.beta)
+            chain = index.chain(slots, self.discount)
+            rows = slice(row, row + count)
+            _gather(index.storage, slots, {k: v[rows] for k, v in buffers.numpy["obs"].items()})
+            _gather(index.storage, chain.bootstrap, {k: v[rows] for k, v in buffers.numpy["next"].items()})
+            if n > 1:
+                _gather(index.storage, chain.reward_slots, {k: v[rows] for k, v in buffers.numpy["reward"].items()})
+            actions.append(index.storage.arrays["action"][slots])
+            tables.append(np.full(count, table_id, np.int8))
+            slot_parts.append(slots)
+            position_parts.append(index.position[slots].copy())
+            weights.append(weight / weight.max())
+            chains.append(chain)
+            row += count
+
+        constraint_sets = self._constraints(n_constraint, buffers) if n_constraint else {}
+        # Seqlock-style check: a slot reserved by a writer since the refresh may have been torn while we read it.
+        alive_from = self.agent.storage.reserved() - self.agent.storage.capacity
+        agent_rows = np.concatenate(position_parts)[np.concatenate(tables) == AGENT]
+        if (agent_rows < alive_from).any() or constraint_sets.get("stale", False):
+            return None
+
+        cat = lambda field: torch.from_numpy(np.concatenate([getattr(c, field) for c in chains]))  # noqa: E731
+        table = np.concatenate(tables)
+        batch = Batch(
+            observation=buffers.torch["obs"],
+            action=torch.from_numpy(np.concatenate(actions)),
+            next_observation=buffers.torch["next"],
+            discount=cat("discount"),
+            reward_discount=cat("reward_discount"),
+            env_reward=cat("env_reward"),
+            is_demo=torch.from_numpy(table == DEMO),
+            weight=torch.from_numpy(np.concatenate(weights).astype(np.float32)),
+            reward_observation=buffers.torch["reward"] if n > 1 else None,
+            constraint_expert=buffers.torch["expert"] if n_constraint else None,
+            constraint_agent=buffers.torch["agent"] if n_constraint else None,
+        )
+        keys = SampleKeys(table, np.concatenate(slot_parts), np.concatenate(position_parts))
+        return SampledBatch(batch, keys)
+
+    def _constraints(self, count: int, buffers: _Buffers) -> dict[str, bool]:
+        """Fill the expert and agent constraining sets; reports whether an agent-table frame went stale."""
+        if self.config.constraint_source == "random":
+            sources = {role: self.random.get(role) for role in ("expert", "agent")}
+            missing = [role for role, index in sources.items() if index is None or index.early_size == 0]
+            if missing:
+                raise ReplayError(f"constraint_source 'random' needs random-policy frames for {', '.join(missing)}")
+        else:
+            if self.demos is None or self.demos.early_size == 0:
+                raise ReplayError("early-frame constraining sets need demonstrations in the demo table")
+            if self.agent.early_size == 0:
+                raise ReplayError("early-frame constraining sets need agent episodes in the replay")
+            sources = {"expert": self.demos, "agent": self.agent}
+        stale = False
+        for role, index in sources.items():
+            slots = index.sample_early(count, self.generator)
+            positions = index.position[slots].copy()
+            _gather(index.storage, slots, buffers.numpy[role])
+            alive_from = index.storage.reserved() - index.storage.capacity
+            stale |= bool((positions < alive_from).any())
+        return {"stale": stale}
+
+    def update_priorities(self, keys: SampleKeys, priorities: np.ndarray) -> None:
+        priorities = np.asarray(priorities, np.float64).ravel()
+        if priorities.shape != keys.slots.shape:
+            raise ValueError(f"{priorities.shape[0]} priorities for a batch of {keys.slots.shape[0]} rows")
+        for table_id, index in ((AGENT, self.agent), (DEMO, self.demos)):
+            rows = keys.table == table_id
+            if index is not None and rows.any():
+                index.update(keys.slots[rows], keys.positions[rows], priorities[rows])
+
+    # ---- checkpoints ----------------------------------------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        state: dict[str, np.ndarray] = {}
+        for name, index in self._indices().items():
+            state.update({f"{name}.{k}": v for k, v in index.state().items()})
+        state["generator"] = np.frombuffer(json.dumps(self.generator.bit_generator.state).encode(), np.uint8)
+        return state
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        for name, index in self._indices().items():
+            index.load_state({k[len(name) + 1 :]: v for k, v in state.items() if k.startswith(f"{name}.")})
+        self.generator.bit_generator.state = json.loads(bytes(state["generator"]).decode())
+
+    def _indices(self) -> dict[str, TableIndex]:
+        found = {"agent": self.agent, **{f"random_{k}": v for k, v in self.random.items()}}
+        if self.demos is not None:
+            found["demos"] = self.demos
+        return found

@@ -1,0 +1,184 @@
+"""Episode storage, N-step targets, FIFO eviction, constraining sets and mixed prioritized batches."""
+
+from __future__ import annotations
+
+import types
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from trail.config import ReplayConfig
+from trail.replay import LocalReplay, ReplayError, episode_chunks
+
+SPACE = gym.spaces.Dict(
+    {
+        "pixels_front": gym.spaces.Box(0, 255, (4, 4, 3), np.uint8),
+        "proprio": gym.spaces.Box(-9e9, 9e9, (2,), np.float32),
+    }
+)
+ACTIONS = gym.spaces.Box(-1, 1, (3,), np.float32)
+
+
+def episode(steps: int, tag: int):
+    """Frames whose proprio[0] is tag * 1000 + step, so every gathered frame names its episode and step."""
+    codes = tag * 1000 + np.arange(steps + 1)
+    observations = {
+        "pixels_front": np.broadcast_to((codes % 251).astype(np.uint8)[:, None, None, None], (steps + 1, 4, 4, 3)),
+        "proprio": np.stack([codes, -codes], 1).astype(np.float32),
+    }
+    actions = np.repeat(codes[:-1, None], 3, 1).astype(np.float32)
+    rewards = (np.arange(steps) % 3 == 0).astype(np.float32)
+    return observations, actions, rewards
+
+
+def make_replay(
+    chunk_size: int | None = 4,
+    episodes=((10, 1), (7, 2), (12, 3)),
+    demos=(),
+    terminated=(),
+    random_capacity=0,
+    **config,
+):
+    settings = {"capacity": 200, "n_step": 1, "demo_fraction": 0.0, "constraint_batch_size": 0, **config}
+    replay = LocalReplay.create(
+        ReplayConfig(**settings), SPACE, ACTIONS, discount=0.9, seed=0, random_capacity=random_capacity
+    )
+    for steps, tag in episodes:
+        obs, act, rew = episode(steps, tag)
+        for chunk in episode_chunks(obs, act, rew, episode=tag, chunk_size=chunk_size, terminated=tag in terminated):
+            replay.insert(chunk)
+    if demos:
+        replay.add_demonstrations(
+            types.SimpleNamespace(observations=o, actions=a, rewards=r) for o, a, r in (episode(s, t) for s, t in demos)
+        )
+    return replay
+
+
+def codes(observation) -> np.ndarray:
+    return observation["proprio"][..., 0].numpy().astype(int)
+
+
+@pytest.mark.parametrize("chunk_size", [None, 1, 4])  # whole episodes, or chunks linked across commits
+def test_next_observation_is_the_next_frame_and_never_the_next_episode(chunk_size):
+    with make_replay(chunk_size) as replay:
+        batch = replay.sample(512).batch
+        s, s_next = codes(batch.observation), codes(batch.next_observation)
+        np.testing.assert_array_equal(s_next, s + 1)  # same episode (tag), next step, including the last step
+        np.testing.assert_array_equal(batch.action[:, 0].numpy().astype(int), s)
+        lengths = {1: 10, 2: 7, 3: 12}
+        last = s % 1000 == np.vectorize(lengths.get)(s // 1000) - 1
+        assert last.any() and np.all(s_next[last] % 1000 == s[last] % 1000 + 1)
+        assert replay.size() == 10 + 7 + 12
+        np.testing.assert_allclose(batch.discount.numpy(), 0.9)  # truncated episodes bootstrap
+        expected_reward = (s % 1000 % 3 == 0).astype(np.float32)
+        np.testing.assert_array_equal(batch.env_reward[:, 0].numpy(), expected_reward)
+
+
+def test_n_step_targets_by_hand():
+    with make_replay(4, episodes=((5, 1),), terminated={1}, n_step=3) as replay:
+        batch = replay.sample(400).batch
+        s = codes(batch.observation) % 1000
+        by_step = {int(t): i for i, t in enumerate(s)}
+        assert sorted(by_step) == [0, 1, 2, 3, 4]
+        # step 0: s_3 bootstraps after 3 rewards r0 r1 r2 = 1, 0, 0
+        i = by_step[0]
+        assert codes(batch.next_observation)[i] % 1000 == 3
+        np.testing.assert_allclose(batch.reward_discount[i].numpy(), [1.0, 0.9, 0.81])
+        np.testing.assert_allclose(batch.env_reward[i].numpy(), [1, 0, 0])
+        assert batch.discount[i].item() == pytest.approx(0.9**3)
+        np.testing.assert_array_equal(codes(batch.reward_observation)[i] % 1000, [1, 2, 3])
+        # step 3: r3 = 1, r4 = 0, then the terminal frame s_5: no bootstrap, third reward slot masked
+        i = by_step[3]
+        assert codes(batch.next_observation)[i] % 1000 == 5
+        np.testing.assert_allclose(batch.reward_discount[i].numpy(), [1.0, 0.9, 0.0])
+        np.testing.assert_allclose(batch.env_reward[i].numpy(), [1, 0, 0])
+        assert batch.discount[i].item() == 0.0
+        np.testing.assert_array_equal(codes(batch.reward_observation)[i] % 1000, [4, 5, 5])
+
+
+def test_truncated_episode_bootstraps_from_its_final_frame_with_n_steps():
+    with make_replay(None, episodes=((4, 1),), n_step=3) as replay:
+        batch = replay.sample(300).batch
+        s = codes(batch.observation) % 1000
+        i = int(np.flatnonzero(s == 2)[0])
+        assert codes(batch.next_observation)[i] % 1000 == 4  # two steps, then the time limit
+        assert batch.discount[i].item() == pytest.approx(0.9**2)
+
+
+def test_fifo_eviction_drops_the_oldest_whole_data():
+    # 30 frames of capacity; three 10-step episodes (11 frames each) do not fit: the first is overwritten.
+    with make_replay(None, episodes=((10, 1), (10, 2), (10, 3)), capacity=30) as replay:
+        batch = replay.sample(2000).batch
+        tags = set(codes(batch.observation) // 1000)
+        assert tags == {2, 3}
+        np.testing.assert_array_equal(codes(batch.next_observation), codes(batch.observation) + 1)
+        assert replay.size() == 20
+
+
+def test_constraining_sets_hold_exactly_the_first_k_frames():
+    with make_replay(
+        3, episodes=((10, 1), (2, 2), (12, 3)), demos=((8, 7), (9, 8)), constraint_frames=4,
+        constraint_batch_size=3000, demo_fraction=0.25,
+    ) as replay:  # fmt: skip
+        batch = replay.sample(64).batch
+        agent, expert = codes(batch.constraint_agent), codes(batch.constraint_expert)
+        expected_agent = {1000 + t for t in range(4)} | {2000, 2001, 2002} | {3000 + t for t in range(4)}
+        assert set(agent) == expected_agent  # the 2-step episode has only 3 frames
+        assert set(expert) == {7000 + t for t in range(4)} | {8000 + t for t in range(4)}
+        assert batch.constraint_agent["pixels_front"].shape == (3000, 4, 4, 3)
+
+
+def test_random_policy_constraining_sets_come_from_their_own_tables():
+    with make_replay(
+        random_capacity=40, constraint_source="random", constraint_batch_size=500, demos=((8, 7),), demo_fraction=0.25
+    ) as replay:
+        for table, tag in (("random_expert", 5), ("random_agent", 6)):
+            obs, act, rew = episode(15, tag)
+            for chunk in episode_chunks(obs, act, rew, episode=tag, chunk_size=6):
+                replay.insert(chunk, table)
+        batch = replay.sample(16).batch
+        assert set(codes(batch.constraint_expert)) == {5000 + t for t in range(16)}  # every frame, not the first K
+        assert set(codes(batch.constraint_agent)) == {6000 + t for t in range(16)}
+
+
+def test_mixed_batch_has_the_demo_fraction_and_importance_weights():
+    with make_replay(4, demos=((20, 7),), demo_fraction=0.25, alpha=1.0, beta=0.5) as replay:
+        sampled = replay.sample(64)
+        batch = sampled.batch
+        assert batch.is_demo.sum().item() == 16 and not batch.is_demo[:48].any()
+        assert set(codes(batch.observation)[batch.is_demo.numpy()] // 1000) == {7}
+        # Make one agent transition 100x more likely, then check the weights against (N * P)^-beta / max.
+        agent = sampled.keys.table == 0
+        favourite = sampled.keys.slots[0]
+        priorities = np.where(agent, 1.0, 0.0)
+        priorities[sampled.keys.slots == favourite] = 100.0  # every row of that slot: the last write wins
+        replay.update_priorities(sampled.keys, priorities)
+        sampler = replay.sampler
+        tree = sampler.agent.priorities
+        resampled = replay.sample(4000)
+        rows = resampled.keys.table == 0
+        slots = resampled.keys.slots[rows]
+        probability = tree.get(slots) / tree.total
+        weights = (sampler.agent.size * probability) ** -0.5
+        np.testing.assert_allclose(resampled.batch.weight.numpy()[rows], weights / weights.max(), rtol=1e-5)
+        share = np.mean(slots == favourite)
+        assert share > 0.3  # priority 100 among ~29 mostly-1 priorities (sampled rows updated, others at max)
+
+
+def test_priority_updates_for_overwritten_slots_are_ignored():
+    with make_replay(None, episodes=((10, 1),), capacity=15) as replay:
+        sampled = replay.sample(8)
+        obs, act, rew = episode(10, 2)
+        for chunk in episode_chunks(obs, act, rew, episode=2):
+            replay.insert(chunk)
+        replay.sampler.refresh()
+        replay.update_priorities(sampled.keys, np.full(8, 50.0))  # slots now hold episode 2: not updated
+        assert replay.sampler.agent.max_priority == 1.0
+
+
+def test_empty_tables_give_clear_errors():
+    with make_replay(episodes=()) as replay, pytest.raises(ReplayError, match="no sampleable agent transitions"):
+        replay.sample(4)
+    with make_replay(constraint_batch_size=4) as replay, pytest.raises(ReplayError, match="need demonstrations"):
+        replay.sample(4)
