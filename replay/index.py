@@ -41,6 +41,8 @@ class TableIndex:
         self.priorities = SumTree(capacity)
         self.early = SumTree(capacity)  # weight 1 on the first `early_frames` frames of every episode
         self.max_priority = 1.0
+        self._size = 0  # ready slots, kept as a count: summing `ready` per batch costs more than the tree
+        self._seen_counters: tuple[int, int] | None = None
         self.commits_seen = 0
         self.alive_from = 0  # absolute positions below this are evicted
         self._open: dict[int, tuple[int, int]] = {}  # episode -> (last slot, its position) while it continues
@@ -49,7 +51,7 @@ class TableIndex:
     @property
     def size(self) -> int:
         """Sampleable transitions."""
-        return int(self.ready.sum())
+        return self._size
 
     @property
     def early_size(self) -> int:
@@ -57,12 +59,16 @@ class TableIndex:
 
     # ---- catching up with writers ---------------------------------------------------------------------------
     def refresh(self) -> None:
-        self._evict(self.storage.reserved())
+        counters = self.storage.counters()
+        if counters == self._seen_counters:  # nothing reserved or committed since the last refresh
+            return
+        self._evict(counters[0])
         rows, self.commits_seen = self.storage.commits_since(self.commits_seen)
         for start, frames in rows:
             if start >= self.alive_from:
                 self._add_chunk(int(start), int(frames))
-        self._evict(self.storage.reserved())  # chunks overwritten while we read them are dropped again
+        self._seen_counters = self.storage.counters()
+        self._evict(self._seen_counters[0])  # chunks overwritten while we read them are dropped again
 
     def _evict(self, reserved: int) -> None:
         alive_from = max(self.alive_from, reserved - self.storage.capacity)
@@ -72,6 +78,7 @@ class TableIndex:
         slots = (self.alive_from + np.arange(count)) % self.storage.capacity
         self.alive_from = alive_from
         slots = slots[self.position[slots] >= 0]
+        self._size -= int(np.count_nonzero(self.ready[slots]))
         self.position[slots] = -1
         self.next[slots] = -1
         self.ready[slots] = False
@@ -100,6 +107,7 @@ class TableIndex:
         complete = self._complete(candidates)
         newly = candidates[complete]
         self.ready[newly] = True
+        self._size += len(newly)
         self.priorities.update(newly, self.max_priority)
         if (~complete).any():
             self._pending[episode] = candidates[~complete]
@@ -139,6 +147,13 @@ class TableIndex:
         """The N-step window of each sampled transition (slots must be ready)."""
         arrays, n = self.storage.arrays, self.n_step
         kind, reward, terminated = arrays["kind"], arrays["reward"], arrays["terminated"]
+        if n == 1:  # the paper's setting: one gather per array
+            following = np.take(self.next, slots)
+            ended = (np.take(kind, following) == FINAL) & np.take(terminated, following)
+            return Chain(
+                following[:, None], following, np.ones((len(slots), 1), np.float32),
+                np.take(reward, slots)[:, None], np.where(ended, np.float32(0.0), np.float32(discount)),
+            )  # fmt: skip
         reward_slots = np.empty((len(slots), n), np.int64)
         reward_discount = np.zeros((len(slots), n), np.float32)
         env_reward = np.zeros((len(slots), n), np.float32)
@@ -173,6 +188,7 @@ class TableIndex:
         self.priorities.load_state(state["priorities"])
         self.early.load_state(state["early"])
         self.max_priority = float(state["max_priority"])
+        self._size, self._seen_counters = int(np.count_nonzero(self.ready)), None
         self._open = {int(e): (int(s), int(p)) for e, s, p in state["open"]}
         self._pending = {}
         for episode in np.unique(state["pending_episodes"]):

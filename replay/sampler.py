@@ -52,15 +52,29 @@ class _Buffers:
                 if not name.startswith("obs."):
                     continue
                 shape = (count, n_step, *array.shape[1:]) if role == "reward" else (count, *array.shape[1:])
-                tensor = torch.empty(shape, dtype=torch.from_numpy(array[:1]).dtype, pin_memory=pin)
+                if pin:  # page-locked for fast, asynchronous copies to the GPU
+                    tensor = torch.empty(shape, dtype=torch.from_numpy(array[:1]).dtype, pin_memory=True)
+                else:  # numpy's allocator gets transparent huge pages for these large buffers; torch's does not
+                    tensor = torch.from_numpy(np.empty(shape, array.dtype))
                 self.torch[role][name[4:]], self.numpy[role][name[4:]] = tensor, tensor.numpy()
 
 
-def _gather(storage: EpisodeStorage, slots: np.ndarray, out: dict[str, np.ndarray]) -> None:
-    flat = slots.ravel()
+Plan = list[tuple[np.ndarray, np.ndarray]]  # (storage array, the batch rows it is gathered into)
+
+
+def _plan(storage: EpisodeStorage, out: dict[str, np.ndarray], rows: slice, flat_rows: int) -> Plan:
+    """Source/target pairs for gathering `flat_rows` frames into `rows` of every observation buffer."""
+    pairs = []
     for key, target in out.items():
         source = storage.arrays[f"obs.{key}"]
-        np.take(source, flat, axis=0, out=target.reshape(len(flat), *source.shape[1:]), mode="clip")
+        pairs.append((source, target[rows].reshape(flat_rows, *source.shape[1:])))
+    return pairs
+
+
+def _gather(plan: Plan, slots: np.ndarray) -> None:
+    flat = slots.ravel()
+    for source, target in plan:
+        np.take(source, flat, axis=0, out=target, mode="clip")
 
 
 class ReplaySampler:
@@ -93,6 +107,7 @@ class ReplaySampler:
         self.generator = np.random.default_rng(seed)
         self.pin_memory = torch.cuda.is_available() if pin_memory is None else pin_memory
         self._buffers: dict[tuple[int, int, int], list[_Buffers]] = {}
+        self._plans: dict[tuple, Plan] = {}
         self._flip = 0
 
     def refresh(self) -> None:
@@ -140,14 +155,14 @@ class ReplaySampler:
             if not count:
                 continue
             slots, probability = index.sample(count, self.generator)
-            weight = (index.size * probability) ** (-self.config.beta)
+            weight = (np.float32(index.size) * probability.astype(np.float32)) ** np.float32(-self.config.beta)
             chain = index.chain(slots, self.discount)
             rows = slice(row, row + count)
-            _gather(index.storage, slots, {k: v[rows] for k, v in buffers.numpy["obs"].items()})
-            _gather(index.storage, chain.bootstrap, {k: v[rows] for k, v in buffers.numpy["next"].items()})
+            _gather(self._planned(buffers, table_id, "obs", rows), slots)
+            _gather(self._planned(buffers, table_id, "next", rows), chain.bootstrap)
             if n > 1:
-                _gather(index.storage, chain.reward_slots, {k: v[rows] for k, v in buffers.numpy["reward"].items()})
-            actions.append(index.storage.arrays["action"][slots])
+                _gather(self._planned(buffers, table_id, "reward", rows), chain.reward_slots)
+            actions.append(np.take(index.storage.arrays["action"], slots, axis=0))
             tables.append(np.full(count, table_id, np.int8))
             slot_parts.append(slots)
             position_parts.append(index.position[slots].copy())
@@ -158,26 +173,29 @@ class ReplaySampler:
         constraint_sets = self._constraints(n_constraint, buffers) if n_constraint else {}
         # Seqlock-style check: a slot reserved by a writer since the refresh may have been torn while we read it.
         alive_from = self.agent.storage.reserved() - self.agent.storage.capacity
-        agent_rows = np.concatenate(position_parts)[np.concatenate(tables) == AGENT]
-        if (agent_rows < alive_from).any() or constraint_sets.get("stale", False):
+        agent_stale = tables[0][0] == AGENT and bool((position_parts[0] < alive_from).any())
+        if agent_stale or constraint_sets.get("stale", False):
             return None
 
-        cat = lambda field: torch.from_numpy(np.concatenate([getattr(c, field) for c in chains]))  # noqa: E731
-        table = np.concatenate(tables)
+        def cat(parts: list[np.ndarray]) -> np.ndarray:
+            return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+        tensor = lambda field: torch.from_numpy(cat([getattr(c, field) for c in chains]))  # noqa: E731
+        table = cat(tables)
         batch = Batch(
             observation=buffers.torch["obs"],
-            action=torch.from_numpy(np.concatenate(actions)),
+            action=torch.from_numpy(cat(actions)),
             next_observation=buffers.torch["next"],
-            discount=cat("discount"),
-            reward_discount=cat("reward_discount"),
-            env_reward=cat("env_reward"),
+            discount=tensor("discount"),
+            reward_discount=tensor("reward_discount"),
+            env_reward=tensor("env_reward"),
             is_demo=torch.from_numpy(table == DEMO),
-            weight=torch.from_numpy(np.concatenate(weights).astype(np.float32)),
+            weight=torch.from_numpy(cat(weights)),
             reward_observation=buffers.torch["reward"] if n > 1 else None,
             constraint_expert=buffers.torch["expert"] if n_constraint else None,
             constraint_agent=buffers.torch["agent"] if n_constraint else None,
         )
-        keys = SampleKeys(table, np.concatenate(slot_parts), np.concatenate(position_parts))
+        keys = SampleKeys(table, cat(slot_parts), cat(position_parts))
         return SampledBatch(batch, keys)
 
     def _constraints(self, count: int, buffers: _Buffers) -> dict[str, bool]:
@@ -197,10 +215,23 @@ class ReplaySampler:
         for role, index in sources.items():
             slots = index.sample_early(count, self.generator)
             positions = index.position[slots].copy()
-            _gather(index.storage, slots, buffers.numpy[role])
+            _gather(self._planned(buffers, f"constraint_{role}", role, slice(None), index), slots)
             alive_from = index.storage.reserved() - index.storage.capacity
             stale |= bool((positions < alive_from).any())
         return {"stale": stale}
+
+    def _planned(
+        self, buffers: _Buffers, table: int | str, role: str, rows: slice, index: TableIndex | None = None
+    ) -> Plan:
+        """The cached gather plan of one table into one role's rows (built once per layout)."""
+        key = (id(buffers), table, role, rows.start, rows.stop)
+        plan = self._plans.get(key)
+        if plan is None:
+            source = index if index is not None else (self.agent if table == AGENT else self.demos)
+            count = len(range(*rows.indices(len(next(iter(buffers.numpy[role].values()))))))
+            flat = count * (self.config.n_step if role == "reward" else 1)
+            plan = self._plans[key] = _plan(source.storage, buffers.numpy[role], rows, flat)
+        return plan
 
     def update_priorities(self, keys: SampleKeys, priorities: np.ndarray) -> None:
         priorities = np.asarray(priorities, np.float64).ravel()

@@ -212,6 +212,11 @@ class EpisodeStorage:
         with self._lock:
             return int(self._control[0])
 
+    def counters(self) -> tuple[int, int]:
+        """(slots reserved, chunks committed), read together."""
+        with self._lock:
+            return int(self._control[0]), int(self._control[1])
+
     def commits_since(self, seen: int) -> tuple[np.ndarray, int]:
         """Commit-log entries (absolute start, frames) after the first `seen`, and the new count."""
         with self._lock:

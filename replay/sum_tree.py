@@ -49,22 +49,29 @@ class SumTree:
         nodes = indices + self._leaves
         self._tree[nodes] = priorities  # fancy assignment: the last write of a repeated index wins
         for _ in range(self._depth):
-            nodes = np.unique(nodes >> 1)
+            # Repeated parents are fine: every copy writes the same sum of the (already updated) children.
+            nodes >>= 1
             self._tree[nodes] = self._tree[2 * nodes] + self._tree[2 * nodes + 1]
 
     def sample(self, batch_size: int, generator: np.random.Generator) -> np.ndarray:
         """`batch_size` slot indices, independently, with probability priority / total."""
         if self.total <= 0.0:
             raise ValueError("SumTree.sample: every priority is zero")
-        mass = generator.random(batch_size) * self.total
-        nodes = np.ones(batch_size, dtype=np.int64)
+        indices = self._descend(generator.random(batch_size) * self.total)
+        empty = np.take(self._tree, indices + self._leaves) <= 0.0
+        while empty.any():  # a draw rounded onto an empty leaf at a subtree edge: draw it again (rare)
+            indices[empty] = self._descend(generator.random(int(empty.sum())) * self.total)
+            empty = np.take(self._tree, indices + self._leaves) <= 0.0
+        return indices
+
+    def _descend(self, mass: np.ndarray) -> np.ndarray:
+        nodes = np.ones(len(mass), dtype=np.int64)
         for _ in range(self._depth):
-            left = 2 * nodes
-            left_mass = self._tree[left]
-            # Go right when the draw is past the left subtree; never into an empty subtree (rounding at edges).
-            right = ((mass >= left_mass) & (self._tree[left + 1] > 0.0)) | (left_mass <= 0.0)
-            mass = np.where(right, mass - left_mass, mass)
-            nodes = left + right
+            nodes *= 2
+            left_mass = np.take(self._tree, nodes)
+            right = mass >= left_mass
+            mass -= left_mass * right
+            nodes += right
         return nodes - self._leaves
 
     def state(self) -> np.ndarray:
