@@ -9,12 +9,12 @@ from trail.config import validate_config
 from trail.learner.learner import Learner
 from trail.replay import LocalReplay, episode_chunks
 from trail.tasks import make
-from trail.tasks.demos import record_episode
+from trail.tasks.demos import dataset_ids, record_episode, write_dataset
 
 VARIANT = {"image_size": 24, "episode_length": 30}
 
 
-def test_env_episodes_and_demos_train_the_learner_and_priorities_flow_back():
+def test_env_episodes_and_demos_train_the_learner_and_priorities_flow_back(tmp_path):
     config = validate_config(
         {
             "env": {"image_size": 24},
@@ -39,7 +39,11 @@ def test_env_episodes_and_demos_train_the_learner_and_priorities_flow_back():
         for chunk in episode_chunks(observations, np.stack(actions), np.array(rewards, np.float32),
                                     episode=episode_id, chunk_size=8, version=3):  # fmt: skip
             replay.insert(chunk)
-    replay.add_demonstrations(record_episode("jaco/lift", seed, VARIANT) for seed in (10, 11))
+    # Demonstrations take the real path: scripted expert -> Minari dataset on disk -> demo table.
+    train_id, _ = dataset_ids("jaco/lift", VARIANT)
+    demos = [record_episode("jaco/lift", seed, VARIANT) for seed in (10, 11)]
+    write_dataset(train_id, demos, tmp_path, task="jaco/lift", variant=VARIANT)
+    assert replay.add_demonstrations_from([str(tmp_path / train_id)]) == 2
     learner = Learner(config, env.observation_space, env.action_space)
     sampled = replay.sample(config.learner.batch_size)
     batch = sampled.batch
@@ -49,6 +53,9 @@ def test_env_episodes_and_demos_train_the_learner_and_priorities_flow_back():
     )
     assert batch.reward_observation["arm_joint_pos"].shape == (16, 2, 6)
     assert batch.constraint_expert["pixels_front"].shape == (8, 24, 24, 3) and int(batch.is_demo.sum()) == 4
+    demo_frames = np.concatenate([d.observations["pixels_front"] for d in demos])
+    first_demo_row = batch.observation["pixels_front"][batch.is_demo][0].numpy()
+    assert any(np.array_equal(first_demo_row, frame) for frame in demo_frames)  # lossless through Minari
     before = replay.sampler.agent.priorities.total
     result = learner.step(batch)
     assert all(np.isfinite(v) for v in result.metrics.values())
