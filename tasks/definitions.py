@@ -54,6 +54,13 @@ class PickPlace:
     grasp_yaw_offset: float = 0.0  # added to the prop's yaw to get the closing direction
 
 
+@dataclasses.dataclass(frozen=True)
+class MoveTo:
+    """What the scripted expert does on a reaching task: bring the tool centre point to `target`."""
+
+    target: np.ndarray
+
+
 def yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
 
@@ -68,10 +75,11 @@ class TaskDef(abc.ABC):
     def add_props(self, worldbody: mjcf.Element) -> list[Prop]: ...
 
     @abc.abstractmethod
-    def success(self, props: Mapping[str, PropView]) -> bool: ...
+    def success(self, props: Mapping[str, PropView], tool: np.ndarray) -> bool:
+        """Whether the task is solved, given the props and the robot's tool centre point (world position)."""
 
     @abc.abstractmethod
-    def expert_goal(self, props: Mapping[str, PropView]) -> PickPlace: ...
+    def expert_goal(self, props: Mapping[str, PropView]) -> PickPlace | MoveTo: ...
 
     def sample_poses(
         self,
@@ -134,7 +142,7 @@ class Lift(TaskDef):
     def add_props(self, worldbody):
         return [props_lib.block(worldbody, "red_block", 0.02, "red")]
 
-    def success(self, props):
+    def success(self, props, tool):
         return props["red_block"].height > self.lift_height
 
     def expert_goal(self, props):
@@ -153,7 +161,7 @@ class Box(TaskDef):
             props_lib.open_box(worldbody, "box", self.inner_half, self.wall_height),
         ]
 
-    def success(self, props):
+    def success(self, props, tool):
         cube, box = props["red_block"], props["box"]
         local = box.local(cube.pos)
         return bool(np.abs(local[:2]).max() < self.inner_half and local[2] < self.wall_height)
@@ -175,7 +183,7 @@ class Stack(TaskDef):
             props_lib.block(worldbody, "blue_block", self.base_half, "blue"),
         ]
 
-    def success(self, props):
+    def success(self, props, tool):
         return _on_top(props["red_block"], props["blue_block"], self.base_half, 0.02, 0.01)
 
     def expert_goal(self, props):
@@ -192,7 +200,7 @@ class StackBanana(TaskDef):
     def add_props(self, worldbody):
         return [props_lib.banana(worldbody, "banana"), props_lib.block(worldbody, "blue_block", self.base_half, "blue")]
 
-    def success(self, props):
+    def success(self, props, tool):
         return _on_top(props["banana"], props["blue_block"], self.base_half, self.base_half, 0.015)
 
     def expert_goal(self, props):
@@ -213,7 +221,7 @@ class Insertion(TaskDef):
             props_lib.fixture(worldbody, "fixture", self.hole_half, 0.05, self.fixture_height),
         ]
 
-    def success(self, props):
+    def success(self, props, tool):
         peg, fixture = props["peg"], props["fixture"]
         local = fixture.local(peg.pos)
         bottom = local[2] - peg.prop.rest_height
@@ -225,4 +233,25 @@ class Insertion(TaskDef):
         return PickPlace("peg", fixture.pos + np.array([0.0, 0.0, height]), np.pi / 2)
 
 
-TASKS: dict[str, TaskDef] = {t.name: t for t in (Lift(), Box(), Stack(), StackBanana(), Insertion())}
+class Reach(TaskDef):
+    """Bring the pinch site within 2 cm of the target sphere (the loop's learning check, from features)."""
+
+    name = "reach"
+    tolerance, low, high = 0.02, 0.05, 0.15  # target centre height range above the table
+
+    def add_props(self, worldbody):
+        return [props_lib.target(worldbody, "target", 0.02)]
+
+    def sample_poses(self, rng, half, scene_props, distractors=(), distractor_half=None):
+        poses = super().sample_poses(rng, half, scene_props, distractors, distractor_half)
+        poses["target"][2] = float(rng.uniform(self.low, self.high))
+        return poses
+
+    def success(self, props, tool):
+        return bool(np.linalg.norm(tool - props["target"].pos) < self.tolerance)
+
+    def expert_goal(self, props):
+        return MoveTo(props["target"].pos)
+
+
+TASKS: dict[str, TaskDef] = {t.name: t for t in (Lift(), Box(), Stack(), StackBanana(), Insertion(), Reach())}

@@ -20,6 +20,8 @@ from trail.tasks.definitions import PropView, TaskDef
 from trail.tasks.workspace import Workspace
 
 CAMERA_PREFIX = "pixels_"
+TASK_STATE = "task_state"  # features mode: position + quaternion of every prop, in `props` order
+OBSERVATIONS = ("pixels", "features")
 APPEARANCES = (None, "expert", "agent")
 MAX_DISTRACTORS = len(props_lib.DISTRACTOR_COLOURS)
 
@@ -53,12 +55,13 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         initial_states: Sequence[dict[str, Sequence[float]]] | None = None,
         episode_length: int = 200,
         image_size: int = 64,
+        observation: str = "pixels",
         render_mode: str | None = None,
         render_size: int = 256,
     ):
         self.task, self.workspace, self.name = task, workspace, name
         self.render_mode, self.episode_length, self.image_size = render_mode, episode_length, image_size
-        self.distractors, self.appearance = distractors, appearance
+        self.distractors, self.appearance, self.observation = distractors, appearance, observation
         xml, assets, self._task_props, self._distractor_props = _scene_xml(workspace, task, distractors, appearance)
         self.props: dict[str, props_lib.Prop] = {p.name: p for p in (*self._task_props, *self._distractor_props)}
         self.model = mujoco.MjModel.from_xml_string(xml, assets)
@@ -77,6 +80,7 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             for key, specs in workspace.sensors.items()
         }
         self._camera_ids = [self.model.camera(c).id for c in workspace.cameras]
+        self._task_state_bodies = np.array([self._prop_body[name] for name in self.props])
         self._initial_states = list(initial_states) if initial_states is not None else None
         if self._initial_states:
             recorded = set(self._initial_states[0])
@@ -94,10 +98,13 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         pixels = {
             f"{CAMERA_PREFIX}{c}": gym.spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)
             for c in workspace.cameras
+            if observation == "pixels"
         }
         proprio = {
             key: gym.spaces.Box(-np.inf, np.inf, (len(index),), np.float32) for key, index in self._sensor_index.items()
         }
+        if observation == "features":  # low-dimensional mode: proprio + every prop's pose, no camera
+            proprio[TASK_STATE] = gym.spaces.Box(-np.inf, np.inf, (7 * len(self.props),), np.float32)
         self.observation_space = gym.spaces.Dict({**pixels, **proprio})
         self.action_space = gym.spaces.Box(-1.0, 1.0, (workspace.action_dim,), np.float32)
         if seed is not None:
@@ -186,7 +193,8 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return self._step_count
 
     def success(self) -> bool:
-        return bool(self.task.success({name: self.prop_view(name) for name in self.props}))
+        tool, _ = self.workspace.tcp_pose(self.model, self.data)
+        return bool(self.task.success({name: self.prop_view(name) for name in self.props}, tool))
 
     # ---- internals ------------------------------------------------------------------------------------------
     def _set_poses(self, poses: dict[str, Sequence[float]]) -> None:
@@ -215,13 +223,18 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return renderer.render()
 
     def _observation(self) -> dict[str, np.ndarray]:
-        if self._renderer is None:
-            self._renderer = self._make_renderer(self.image_size)
-        obs = {
-            f"{CAMERA_PREFIX}{name}": self._render(self._renderer, cam)
-            for name, cam in zip(self.workspace.cameras, self._camera_ids, strict=True)
-        }
+        obs: dict[str, np.ndarray] = {}
+        if self.observation == "pixels":
+            if self._renderer is None:
+                self._renderer = self._make_renderer(self.image_size)
+            for name, camera in zip(self.workspace.cameras, self._camera_ids, strict=True):
+                obs[f"{CAMERA_PREFIX}{name}"] = self._render(self._renderer, camera)
         sensordata = self.data.sensordata
         for key, index in self._sensor_index.items():
             obs[key] = sensordata[index].astype(np.float32)
+        if self.observation == "features":
+            bodies = self._task_state_bodies
+            obs[TASK_STATE] = (
+                np.concatenate([self.data.xpos[bodies], self.data.xquat[bodies]], 1).ravel().astype(np.float32)
+            )
         return obs

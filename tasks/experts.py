@@ -15,7 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from trail.tasks.definitions import PickPlace, PropView
+from trail.tasks.definitions import MoveTo, PickPlace, PropView
 from trail.tasks.env import ManipulationEnv
 from trail.tasks.workspace import down_rotation, rotation_error
 
@@ -48,8 +48,10 @@ class PickPlaceExpert:
         self._episode_step = env.elapsed_steps
         views = {name: env.prop_view(name) for name in env.props}
         goal = env.task.expert_goal(views)
-        prop = views[goal.prop]
         tcp, tcp_mat = env.workspace.tcp_pose(env.model, env.data)
+        if isinstance(goal, MoveTo):
+            return self._reach(goal.target + self.offset, tcp, tcp_mat)
+        prop = views[goal.prop]
         grasp = prop.pos + np.array([0.0, 0.0, prop.prop.grasp_height]) + self.offset
         if self.yaw is None or self.phase in ("approach", "descend"):
             others = [(v.pos[:2], v.prop.footprint) for name, v in views.items() if name != goal.prop]
@@ -57,6 +59,17 @@ class PickPlaceExpert:
         in_hand = np.linalg.norm(prop.pos + np.array([0.0, 0.0, prop.prop.grasp_height]) - tcp) < 0.05
         target, grip = self._waypoint(goal, prop, tcp, grasp, in_hand)
         self.timer += 1
+        return self._act(target, tcp, tcp_mat, grip)
+
+    def _reach(self, target: np.ndarray, tcp: np.ndarray, tcp_mat: np.ndarray) -> np.ndarray:
+        """Move the tool to `target`, fingers down, keeping the current yaw, hand pre-shaped."""
+        if self.yaw is None:
+            self.yaw = float(np.arctan2(tcp_mat[1, 0], tcp_mat[0, 0]))
+        self.phase = "reach"
+        return self._act(target, tcp, tcp_mat, PRESHAPE)
+
+    def _act(self, target: np.ndarray, tcp: np.ndarray, tcp_mat: np.ndarray, grip: float) -> np.ndarray:
+        env = self.env
         twist = np.concatenate(
             [self._linear(target - tcp), np.clip(3.0 * rotation_error(down_rotation(self.yaw), tcp_mat), -1.5, 1.5)]
         )

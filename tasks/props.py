@@ -163,3 +163,11 @@ def fixture(
     ):
         body.add("geom", name=f"{name}_wall{i}", type="box", size=[sx, sy, half_h], pos=[x, y, half_h], rgba=rgba)
     return Prop(name, body, False, 0.0, outer_half * np.sqrt(2.0), 0.0)
+
+
+def target(worldbody: mjcf.Element, name: str = "target", radius: float = 0.02) -> Prop:
+    """A fixed, intangible coloured sphere marking a point to reach."""
+    body = worldbody.add("body", name=name)
+    body.add("geom", name=f"{name}_geom", type="sphere", size=[radius], rgba=(0.1, 0.85, 0.3, 0.8),
+             contype=0, conaffinity=0)  # fmt: skip
+    return Prop(name, body, False, radius, radius, 0.0)

@@ -7,12 +7,12 @@ from typing import Any
 import gymnasium as gym
 
 from trail.tasks.definitions import TASKS
-from trail.tasks.env import APPEARANCES, MAX_DISTRACTORS, ManipulationEnv
+from trail.tasks.env import APPEARANCES, MAX_DISTRACTORS, OBSERVATIONS, ManipulationEnv
 from trail.tasks.jaco import JacoWorkspace
 from trail.tasks.workspace import Workspace
 
 WORKSPACES: dict[str, Workspace] = {"jaco": JacoWorkspace()}
-_TASKS_BY_WORKSPACE = {"jaco": ("lift", "box", "stack", "stack_banana", "insertion")}
+_TASKS_BY_WORKSPACE = {"jaco": ("lift", "box", "stack", "stack_banana", "insertion", "reach")}
 # Named variants: a base task plus default options (explicit options still override them).
 ALIASES: dict[str, tuple[str, dict[str, Any]]] = {
     "jaco/lift_distracted": ("jaco/lift", {"distractors": 2}),
@@ -24,6 +24,7 @@ VARIANT_OPTIONS = (
     "seeded_from",
     "episode_length",
     "image_size",
+    "observation",
     "render_mode",
     "render_size",
 )
@@ -74,6 +75,8 @@ def _check_variant(variant: dict[str, Any]) -> None:
     _check_int(variant, "render_size", 16, 2048)
     if variant.get("appearance") not in APPEARANCES:
         raise TaskError(f"appearance={variant['appearance']!r}: expected 'expert', 'agent' or None")
+    if variant.get("observation", "pixels") not in OBSERVATIONS:
+        raise TaskError(f"observation={variant['observation']!r}: expected 'pixels' or 'features'")
     if variant.get("render_mode") not in (None, "rgb_array"):
         raise TaskError(f"render_mode={variant['render_mode']!r}: expected 'rgb_array' or None")
     seeded = variant.get("seeded_from")

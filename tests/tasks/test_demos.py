@@ -5,11 +5,13 @@ from __future__ import annotations
 import json
 import sys
 import types
+import warnings
 from pathlib import Path
 
 import minari
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
 from trail.cli import demos as cli
 from trail.tasks import demos, make
@@ -109,6 +111,9 @@ def test_initial_states_seed_a_new_env(root: Path, recording: demos.Recording, m
             all(np.allclose(poses[name], pose, atol=1e-9) for name, pose in state.items()) for state in recorded
         ), poses
     env.close()
+    with warnings.catch_warnings():  # the seeded variant is a conformant env too
+        warnings.filterwarnings("ignore", message=".*infinity.*")
+        check_env(make(TASK, seed=0, seeded_from=TRAIN_ID), skip_render_check=True)
 
 
 def test_a_missing_dataset_is_a_one_line_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

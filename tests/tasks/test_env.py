@@ -31,6 +31,8 @@ VARIANTS = [(name, {}) for name in names()] + [
     ("jaco/stack", {"appearance": "agent", "distractors": 1}),
     ("jaco/box", {"episode_length": 50, "image_size": 48}),
     ("jaco/stack_banana", {"distractors": 5}),  # the most crowded start still fits
+    ("jaco/reach", {"observation": "features"}),
+    ("jaco/stack", {"observation": "features", "distractors": 1}),
 ]
 # Unbounded proprio Boxes are honest (forces and velocities have no hard limit); only that may warn.
 _ALLOWED_WARNINGS = ("observation space minimum value is -infinity", "observation space maximum value is infinity")
@@ -57,7 +59,8 @@ def test_check_env_and_determinism(name, variant):
     unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in _ALLOWED_WARNINGS)]
     assert not unexpected
     size = variant.get("image_size", 64)
-    assert env.observation_space["pixels_front"].shape == (size, size, 3)
+    if variant.get("observation") != "features":
+        assert env.observation_space["pixels_front"].shape == (size, size, 3)
     first, second = _random_rollout(env, 11, 6), _random_rollout(make(name, **variant), 11, 6)
     for a, b in zip(first, second, strict=True):
         for key in a:
@@ -72,6 +75,32 @@ def test_observation_space_is_table_1a():
     assert env.observation_space["pixels_front"].dtype == np.uint8
     assert all(s.dtype == np.float32 for k, s in env.observation_space.spaces.items() if k != "pixels_front")
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
+
+
+def test_features_mode_is_proprio_plus_prop_poses_without_a_camera():
+    env = make("jaco/stack", observation="features", distractors=1)
+    obs, _ = env.reset(seed=2)
+    pixels = make("jaco/stack", distractors=1).reset(seed=2)[0]
+    assert set(obs) == (set(TABLE_1A) - {"pixels_front"}) | {"task_state"}
+    poses = env.unwrapped.initial_poses
+    expected = np.concatenate([poses[name] for name in env.unwrapped.props])
+    np.testing.assert_allclose(obs["task_state"], expected, atol=1e-6)
+    for key in TABLE_1A.keys() - {"pixels_front"}:
+        np.testing.assert_array_equal(obs[key], pixels[key])  # same physics, only the camera is gone
+    moved, *_ = env.step(np.ones(9, np.float32))
+    assert not np.array_equal(moved["arm_joint_pos"], obs["arm_joint_pos"])
+
+
+def test_reach_is_solved_within_two_centimetres_of_the_target():
+    env = make("jaco/reach")
+    obs, _ = env.reset(seed=0)
+    tool = obs["pinch_site_pos"].astype(float)
+    for offset, solved in ((0.0, True), (0.015, True), (0.025, False)):
+        target = [tool[0] + offset, tool[1], tool[2], *Q0]
+        _, info = env.reset(seed=0, options={"prop_poses": {"target": target}})
+        assert info["success"] is solved
+    frame = env.reset(seed=0, options={"prop_poses": {"target": [0.0, -0.05, 0.08, *Q0]}})[0]["pixels_front"]
+    assert (frame[..., 1].astype(int) - frame[..., 0] > 80).sum() > 5  # the green sphere is on camera
 
 
 def test_control_rate_and_episode_length():
@@ -198,6 +227,7 @@ def test_render_mode_gives_larger_frames():
         ("jaco/lift", {"distractors": 9}, "distractors=9: expected an integer in [0, 5]"),
         ("jaco/lift", {"appearance": "dark"}, "appearance='dark'"),
         ("jaco/lift", {"render_mode": "human"}, "render_mode='human'"),
+        ("jaco/lift", {"observation": "depth"}, "observation='depth': expected 'pixels' or 'features'"),
     ],
 )
 def test_bad_names_and_options_give_one_line_errors(name, variant, message):

@@ -21,6 +21,7 @@ from trail.tasks.experts import evaluate_expert
         ("jaco/stack_banana", {}),
         ("jaco/insertion", {}),
         ("jaco/lift_hardest", {}),
+        ("jaco/reach", {"observation": "features"}),
     ],
 )
 def test_expert_solves_and_holds(name, variant):
