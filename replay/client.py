@@ -129,7 +129,7 @@ class LocalReplay:
     def add_demonstrations(self, episodes: Iterable[Any]) -> int:
         """Fill the (never evicted) demo table from episodes with `observations`, `actions`, `rewards`."""
         if self._sampler is not None:
-            raise RuntimeError("add demonstrations before the first sample")
+            raise RuntimeError("add demonstrations before the first sample() or size() call")
         episodes = list(episodes)
         if not episodes:
             raise ValueError("no demonstration episodes given")
@@ -169,12 +169,9 @@ class LocalReplay:
         self.sampler.update_priorities(keys, priorities)
 
     def size(self) -> int:
-        """Sampleable agent transitions (as of the last refresh when sampling here, else frames committed)."""
-        if self._sampler is not None:
-            self._sampler.refresh()
-            return self._sampler.size
-        storage = self.tables["agent"]
-        return min(storage.reserved(), storage.capacity)
+        """Sampleable agent transitions (builds the sampler's index here on first use: a learner-side call)."""
+        self.sampler.refresh()
+        return self.sampler.size
 
     # ---- lifetime -------------------------------------------------------------------------------------------
     def close(self) -> None:

@@ -127,6 +127,8 @@ class ActorConfig(_Section):
     """Actor processes: exploration and actor early stopping (AES, paper section 5)."""
 
     noise_sigma: float = Field(default=0.3, ge=0.0)
+    # Transitions per chunk an actor writes into the replay (the episode's last chunk may be shorter).
+    chunk_size: int = Field(default=50, gt=0)
     param_sync_period: int = Field(default=100, gt=0)
     early_stopping: Literal["none", "adaptive", "fixed"] = "adaptive"
     patience: int = Field(default=10, gt=0)
