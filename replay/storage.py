@@ -12,14 +12,14 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import multiprocessing
-import os
-import secrets
 from collections.abc import Mapping
 from multiprocessing import shared_memory
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from trail.shm import release, segment_name
 
 FRAME, FINAL = 0, 1  # slot kinds: a frame with an action taken from it, or an episode's final observation
 _ALIGN = 64
@@ -119,7 +119,7 @@ class EpisodeStorage:
             self._lock = _attach.lock
             buffer = self._shm.buf
         elif shared:
-            name = f"trail-replay-{os.getpid()}-{secrets.token_hex(4)}"
+            name = segment_name("replay")
             self._shm = shared_memory.SharedMemory(name=name, create=True, size=size)
             self._owner = True
             self._lock = multiprocessing.get_context("spawn").Lock()
@@ -151,10 +151,7 @@ class EpisodeStorage:
             return
         self.arrays, self._control, self._commit_log = {}, None, None  # drop views before closing the buffer
         shm, self._shm = self._shm, None
-        shm.close()
-        if self._owner:
-            with contextlib.suppress(FileNotFoundError):
-                shm.unlink()
+        release(shm, self._owner)
 
     def __enter__(self) -> EpisodeStorage:
         return self

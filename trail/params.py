@@ -7,16 +7,15 @@ there. A lock around both makes every fetched bundle whole (one version througho
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import multiprocessing
-import os
-import secrets
 from multiprocessing import shared_memory
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
+
+from trail.shm import release, segment_name
 
 ParamsBundle = dict[str, Any]  # {"version": int, "learner_step": int, "<module>": {name: tensor} | None, ...}
 _HEADER = 2  # int64 version, learner step
@@ -87,7 +86,7 @@ class SharedParameters:
     def create(cls, template: ParamsBundle) -> SharedParameters:
         """Allocate a segment shaped like `template` (nothing is published until `publish`)."""
         entries, modules, empty, size = _layout(template)
-        name = f"trail-params-{os.getpid()}-{secrets.token_hex(4)}"
+        name = segment_name("params")
         lock = multiprocessing.get_context("spawn").Lock()
         return cls(ParametersHandle(name, entries, modules, empty, size, lock), owner=True)
 
@@ -132,10 +131,7 @@ class SharedParameters:
             return
         self._views, self._header = {}, None
         shm, self._shm = self._shm, None
-        shm.close()
-        if self._owner:
-            with contextlib.suppress(FileNotFoundError):
-                shm.unlink()
+        release(shm, self._owner)
 
     def __enter__(self) -> SharedParameters:
         return self
