@@ -170,11 +170,11 @@ class ReplaySampler:
             chains.append(chain)
             row += count
 
-        constraint_sets = self._constraints(n_constraint, buffers) if n_constraint else {}
+        constraints_stale = self._constraints(n_constraint, buffers) if n_constraint else False
         # Seqlock-style check: a slot reserved by a writer since the refresh may have been torn while we read it.
         alive_from = self.agent.storage.reserved() - self.agent.storage.capacity
         agent_stale = tables[0][0] == AGENT and bool((position_parts[0] < alive_from).any())
-        if agent_stale or constraint_sets.get("stale", False):
+        if agent_stale or constraints_stale:
             return None
 
         def cat(parts: list[np.ndarray]) -> np.ndarray:
@@ -198,8 +198,8 @@ class ReplaySampler:
         keys = SampleKeys(table, cat(slot_parts), cat(position_parts))
         return SampledBatch(batch, keys)
 
-    def _constraints(self, count: int, buffers: _Buffers) -> dict[str, bool]:
-        """Fill the expert and agent constraining sets; reports whether an agent-table frame went stale."""
+    def _constraints(self, count: int, buffers: _Buffers) -> bool:
+        """Fill the expert and agent constraining sets; True if a writer may have overwritten one of their frames."""
         if self.config.constraint_source == "random":
             sources = {role: self.random.get(role) for role in ("expert", "agent")}
             missing = [role for role, index in sources.items() if index is None or index.early_size == 0]
@@ -218,7 +218,7 @@ class ReplaySampler:
             _gather(self._planned(buffers, f"constraint_{role}", role, slice(None), index), slots)
             alive_from = index.storage.reserved() - index.storage.capacity
             stale |= bool((positions < alive_from).any())
-        return {"stale": stale}
+        return stale
 
     def _planned(
         self, buffers: _Buffers, table: int | str, role: str, rows: slice, index: TableIndex | None = None
