@@ -12,15 +12,17 @@ import atexit
 import contextlib
 import dataclasses
 import signal
+import time
 import weakref
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
 
 from trail.config import ReplayConfig
-from trail.replay.sampler import ReplaySampler, SampledBatch, SampleKeys
+from trail.replay.rate import SampleToInsertRatio
+from trail.replay.sampler import ReplayError, ReplaySampler, SampledBatch, SampleKeys
 from trail.replay.storage import Chunk, EpisodeStorage, StorageHandle, slot_fields
 
 TABLES = ("agent", "random_expert", "random_agent")  # shared tables actors write; demos live with the learner
@@ -45,6 +47,7 @@ class ReplayHandle:
 
     config: ReplayConfig
     tables: dict[str, StorageHandle]
+    rate: SampleToInsertRatio | None = None
 
 
 def episode_chunks(
@@ -85,8 +88,9 @@ class LocalReplay:
         owner: bool,
         discount: float = 0.99,
         seed: int = 0,
+        rate: SampleToInsertRatio | None = None,
     ):
-        self.config, self.tables, self.owner = config, tables, owner
+        self.config, self.tables, self.owner, self.rate = config, tables, owner, rate
         self.discount, self.seed = discount, seed
         self.demos: EpisodeStorage | None = None
         self._sampler: ReplaySampler | None = None
@@ -107,24 +111,34 @@ class LocalReplay:
         random_capacity: int = 0,
         discount: float = 0.99,
         seed: int = 0,
+        rate_limit_batch: int | None = None,
     ) -> LocalReplay:
-        """The owner: allocates the agent table (`config.capacity` frames) and, if asked, random-policy tables."""
+        """The owner: allocates the agent table (`config.capacity` frames) and, if asked, random-policy tables.
+
+        With `rate_limit_batch` (the learner's batch size) inserts and samples of the agent table wait for each
+        other to keep `samples_per_insert` (`SampleToInsertRatio`); without it they never wait.
+        """
         fields = slot_fields(observation_space, int(np.prod(action_space.shape)))
         tables = {"agent": EpisodeStorage(fields, config.capacity, shared=True)}
         if random_capacity:
             for name in ("random_expert", "random_agent"):
                 tables[name] = EpisodeStorage(fields, random_capacity, shared=True)
-        return cls(config, tables, owner=True, discount=discount, seed=seed)
+        rate = None
+        if rate_limit_batch is not None:
+            rate = SampleToInsertRatio.from_tolerance(
+                config.samples_per_insert, config.min_size, config.samples_per_insert_tolerance, rate_limit_batch
+            )
+        return cls(config, tables, owner=True, discount=discount, seed=seed, rate=rate)
 
     @property
     def handle(self) -> ReplayHandle:
-        return ReplayHandle(self.config, {name: storage.handle for name, storage in self.tables.items()})
+        return ReplayHandle(self.config, {name: storage.handle for name, storage in self.tables.items()}, self.rate)
 
     @classmethod
     def connect(cls, handle: ReplayHandle, *, discount: float = 0.99, seed: int = 0) -> LocalReplay:
         """Attach to an owner's tables from another process."""
         tables = {name: EpisodeStorage.attach(h) for name, h in handle.tables.items()}
-        return cls(handle.config, tables, owner=False, discount=discount, seed=seed)
+        return cls(handle.config, tables, owner=False, discount=discount, seed=seed, rate=handle.rate)
 
     def add_demonstrations(self, episodes: Iterable[Any]) -> int:
         """Fill the (never evicted) demo table from episodes with `observations`, `actions`, `rewards`."""
@@ -147,10 +161,14 @@ class LocalReplay:
         return self.add_demonstrations(e for dataset in datasets for e in load_episodes(dataset, root))
 
     # ---- ReplayClient ---------------------------------------------------------------------------------------
-    def insert(self, chunk: Chunk, table: str = "agent") -> None:
+    def insert(self, chunk: Chunk, table: str = "agent", timeout: float | None = None) -> None:
+        """Write a chunk; with rate limiting, first wait (up to `timeout` s) until the learner has caught up."""
         if table not in self.tables:
             raise KeyError(f"replay table {table!r} does not exist; tables: {', '.join(self.tables)}")
-        self.tables[table].insert(chunk)
+        storage = self.tables[table]
+        if self.rate is not None and table == "agent":
+            self._wait(lambda: self.rate.can_insert(*storage.traffic(), chunk.transitions), timeout, "insert")
+        storage.insert(chunk)
 
     @property
     def sampler(self) -> ReplaySampler:
@@ -162,8 +180,22 @@ class LocalReplay:
             )  # fmt: skip
         return self._sampler
 
-    def sample(self, batch_size: int) -> SampledBatch:
-        return self.sampler.sample(batch_size)
+    def sample(self, batch_size: int, constraint_size: int | None = None, timeout: float | None = None) -> SampledBatch:
+        """A mixed batch; with rate limiting, first wait (up to `timeout` s) for enough inserts."""
+        storage = self.tables["agent"]
+        if self.rate is not None:
+            self._wait(lambda: self.rate.can_sample(*storage.traffic(), batch_size), timeout, "sample")
+        sampled = self.sampler.sample(batch_size, constraint_size)
+        storage.record_sampled(batch_size)
+        return sampled
+
+    @staticmethod
+    def _wait(allowed: Callable[[], bool], timeout: float | None, what: str) -> None:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not allowed():
+            if deadline is not None and time.monotonic() > deadline:
+                raise ReplayError(f"replay {what} waited {timeout:.1f} s for the sample/insert ratio to allow it")
+            time.sleep(0.001)
 
     def update_priorities(self, keys: SampleKeys, priorities: np.ndarray) -> None:
         self.sampler.update_priorities(keys, priorities)

@@ -23,7 +23,8 @@ from trail.shm import release, segment_name
 
 FRAME, FINAL = 0, 1  # slot kinds: a frame with an action taken from it, or an episode's final observation
 _ALIGN = 64
-_CONTROL = ("reserved", "commits")  # int64 counters: slots reserved so far (absolute), chunks committed
+# int64 counters: slots reserved so far (absolute), chunks committed, transitions inserted, transitions sampled
+_CONTROL = ("reserved", "commits", "inserted", "sampled")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -192,6 +193,7 @@ class EpisodeStorage:
             commits = int(self._control[1])
             self._commit_log[commits % self.capacity] = (start, frames)
             self._control[1] = commits + 1
+            self._control[2] += chunk.transitions
         return start
 
     def _reserve(self, frames: int) -> int:
@@ -213,6 +215,15 @@ class EpisodeStorage:
         """(slots reserved, chunks committed), read together."""
         with self._lock:
             return int(self._control[0]), int(self._control[1])
+
+    def traffic(self) -> tuple[int, int]:
+        """(transitions inserted, transitions sampled) so far: what rate limiting compares."""
+        with self._lock:
+            return int(self._control[2]), int(self._control[3])
+
+    def record_sampled(self, count: int) -> None:
+        with self._lock:
+            self._control[3] += count
 
     def commits_since(self, seen: int) -> tuple[np.ndarray, int]:
         """Commit-log entries (absolute start, frames) after the first `seen`, and the new count."""

@@ -121,6 +121,8 @@ class ReplayConfig(_Section):
     constraint_batch_size: int = Field(default=64, ge=0)
     min_size: int = Field(default=1000, gt=0)
     samples_per_insert: float = Field(default=32.0, gt=0.0)
+    # Slack of the sample/insert ratio, as a fraction of min_size inserts (Acme's convention).
+    samples_per_insert_tolerance: float = Field(default=0.1, ge=0.0)
 
 
 class ActorConfig(_Section):

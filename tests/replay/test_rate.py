@@ -1,0 +1,63 @@
+"""Sample-to-insert rate limiting: the pure rule, and a writer and a sampler held to the ratio together."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from trail.config import ReplayConfig
+from trail.replay import LocalReplay, ReplayError, episode_chunks
+from trail.replay.rate import SampleToInsertRatio
+
+from .test_sampler import ACTIONS, SPACE, episode
+
+
+def test_the_rule_keeps_the_difference_within_the_error_band():
+    rate = SampleToInsertRatio(samples_per_insert=4.0, min_size=10, error=8.0)
+    assert not rate.can_sample(9, 0, 1) and rate.can_insert(9, 0, 100)  # nothing is sampled before min_size
+    # At min_size, diff = 40 = offset: the learner may take 8 samples of slack, actors 2 inserts (8 / 4).
+    assert rate.can_sample(10, 0, 8) and not rate.can_sample(10, 0, 9)
+    assert rate.can_insert(10, 0, 2) and not rate.can_insert(10, 0, 3)
+    assert rate.can_insert(12, 8, 2)  # the learner took its samples: actors may go on
+    lenient = SampleToInsertRatio.from_tolerance(32.0, 1000, 0.1, 256)
+    assert lenient.error == pytest.approx(3200.0)
+    assert SampleToInsertRatio.from_tolerance(32.0, 10, 0.1, 256).error == 512.0  # at least two batches
+
+
+def test_a_writer_and_a_sampler_settle_on_the_ratio():
+    config = ReplayConfig(
+        capacity=5000, min_size=50, samples_per_insert=4.0, samples_per_insert_tolerance=0.2, constraint_batch_size=0
+    )
+    replay = LocalReplay.create(config, SPACE, ACTIONS, rate_limit_batch=8)
+    with pytest.raises(ReplayError, match=r"waited 0\.2 s"):  # nothing inserted: a sample has to wait
+        replay.sample(8, timeout=0.2)
+    stop = threading.Event()
+
+    def write() -> None:
+        tag = 1
+        while not stop.is_set():
+            obs, act, rew = episode(10, tag)
+            for chunk in episode_chunks(obs, act, rew, episode=tag, chunk_size=5):
+                try:
+                    replay.insert(chunk, timeout=0.5)
+                except ReplayError:
+                    if stop.is_set():
+                        return
+            tag += 1
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    batches = 0
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        replay.sample(8, timeout=5.0)
+        batches += 1
+    stop.set()
+    writer.join(10)
+    inserted, sampled = replay.tables["agent"].traffic()
+    assert sampled == 8 * batches and batches > 20
+    error = replay.rate.error
+    assert abs(4.0 * inserted - sampled - 4.0 * 50) <= error + 4.0 * 5  # within the band, up to one chunk
+    replay.close()
