@@ -20,6 +20,7 @@ from trail.actors.early_stopping import NoEarlyStopping, early_stopping
 from trail.config import Config, uses_discriminator
 from trail.networks import ActorCritic, Discriminator
 from trail.params import ParameterSource, ParamsBundle
+from trail.replay.sampler import ReplayError
 from trail.replay.storage import Chunk
 
 EPISODE_ID_STRIDE = 1 << 32  # episode ids are actor_id * stride + the actor's episode counter
@@ -103,6 +104,7 @@ class Actor:
         if self.networks.discriminator is None:
             self.stopping = NoEarlyStopping()  # AES needs D(s): methods without a discriminator run full episodes
         self._steps_since_sync = 0
+        self._should_stop: Callable[[], bool] | None = None
 
     def sync(self, wait: bool = False, timeout: float = 60.0) -> bool:
         """Load a newer bundle if the source has one (waiting for the first one when `wait`)."""
@@ -124,6 +126,7 @@ class Actor:
     def run(self, steps: int | None = None, should_stop: Callable[[], bool] | None = None) -> ActorStats:
         if self.networks.version == 0:
             self.sync(wait=True)
+        self._should_stop = should_stop
         target = None if steps is None else self.stats.actor_steps + steps
         while (target is None or self.stats.actor_steps < target) and not (should_stop and should_stop()):
             self._episode(target, should_stop)
@@ -172,24 +175,26 @@ class Actor:
     def _write(self, episode, first_step, frames, actions, rewards, versions, *, final: bool, terminated: bool) -> None:
         kept = frames if final else frames[:-1]  # a continuing chunk leaves its last frame to the next one
         observations = {key: np.stack([frame[key] for frame in kept]) for key in kept[0]}
-        self.replay.insert(
-            Chunk(
-                observations,
-                np.stack(actions),
-                np.asarray(rewards, np.float32),
-                episode=episode,
-                first_step=first_step,
-                actor=self.actor_id,
-                versions=np.asarray(versions, np.int64),
-                final=final,
-                terminated=terminated,
-            )
-        )
+        chunk = Chunk(
+            observations, np.stack(actions), np.asarray(rewards, np.float32), episode=episode,
+            first_step=first_step, actor=self.actor_id, versions=np.asarray(versions, np.int64), final=final,
+            terminated=terminated,
+        )  # fmt: skip
+        while True:  # rate-limited: wait for the learner, but give up (dropping the chunk) when told to stop
+            try:
+                self.replay.insert(chunk, timeout=0.5)
+                return
+            except ReplayError:
+                if self._should_stop is not None and self._should_stop():
+                    return
 
 
-def actor_process(config: Config, actor_id: int, replay_handle: Any, params_handle: Any, steps: int, seed: int,
-                  results: Any = None) -> None:  # fmt: skip
-    """Process entry point for the local backend: attach to the shared replay and parameters, then run."""
+def actor_process(config: Config, actor_id: int, replay_handle: Any, params_handle: Any, steps: int | None,
+                  seed: int, results: Any = None, stop: Any = None) -> None:  # fmt: skip
+    """Process entry point for the local backend: attach to the shared replay and parameters, then run.
+
+    Runs `steps` env steps (None: until `stop`, a multiprocessing Event, is set); puts its stats row on `results`.
+    """
     from trail.params import SharedParameters
     from trail.replay.client import LocalReplay
     from trail.tasks.factory import env_from_config
@@ -198,7 +203,7 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
     replay, params = LocalReplay.connect(replay_handle), SharedParameters.connect(params_handle)
     env = env_from_config(config.env, seed=seed)
     try:
-        stats = Actor(config, actor_id, env, replay, params, seed).run(steps)
+        stats = Actor(config, actor_id, env, replay, params, seed).run(steps, stop.is_set if stop else None)
         if results is not None:
             results.put(stats.row())
     finally:

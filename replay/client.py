@@ -32,9 +32,13 @@ TABLES = ("agent", "random_expert", "random_agent")  # shared tables actors writ
 class ReplayClient(Protocol):
     """The replay as actors and the learner use it, whatever the backend."""
 
-    def insert(self, chunk: Chunk, table: str = "agent") -> None: ...
+    def insert(self, chunk: Chunk, table: str = "agent", timeout: float | None = None) -> None:
+        """Write a chunk, waiting up to `timeout` s (None: as long as it takes) if rate-limited."""
+        ...
 
-    def sample(self, batch_size: int) -> SampledBatch: ...
+    def sample(self, batch_size: int, constraint_size: int | None = None, timeout: float | None = None) -> SampledBatch:
+        """A mixed batch, waiting up to `timeout` s if rate-limited."""
+        ...
 
     def update_priorities(self, keys: SampleKeys, priorities: np.ndarray) -> None: ...
 
@@ -183,10 +187,11 @@ class LocalReplay:
     def sample(self, batch_size: int, constraint_size: int | None = None, timeout: float | None = None) -> SampledBatch:
         """A mixed batch; with rate limiting, first wait (up to `timeout` s) for enough inserts."""
         storage = self.tables["agent"]
-        if self.rate is not None:
-            self._wait(lambda: self.rate.can_sample(*storage.traffic(), batch_size), timeout, "sample")
+        agent_rows = batch_size - (round(batch_size * self.config.demo_fraction) if self.demos is not None else 0)
+        if self.rate is not None:  # only agent rows count: demonstrations are not inserted by actors
+            self._wait(lambda: self.rate.can_sample(*storage.traffic(), agent_rows), timeout, "sample")
         sampled = self.sampler.sample(batch_size, constraint_size)
-        storage.record_sampled(batch_size)
+        storage.record_sampled(agent_rows)
         return sampled
 
     @staticmethod

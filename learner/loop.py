@@ -1,0 +1,59 @@
+"""The learner loop: sample through the replay client, update, send priorities back, publish parameters.
+
+Thin by design: the math is `Learner.step`; waiting for data and pacing against the actors is the replay's
+rate limiter; this loop only wires them together and reports the learner rows of metrics.jsonl.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from trail.config import Config
+from trail.learner.learner import Learner
+from trail.params import ParameterSource
+
+METHODS_WITH_CONSTRAINING_SETS = ("trail",)
+
+
+class LearnerLoop:
+    """Runs `Learner.step` on replay batches; publishes every `learner.publish_period` steps."""
+
+    def __init__(self, config: Config, learner: Learner, replay: Any, params: ParameterSource):
+        self.config, self.learner, self.replay, self.params = config, learner, replay, params
+        uses_sets = config.learner.method in METHODS_WITH_CONSTRAINING_SETS
+        self.constraint_size = config.replay.constraint_batch_size if uses_sets else 0
+        self.started = time.monotonic()
+
+    def publish(self) -> int:
+        """Export and publish the current parameters; returns their version."""
+        bundle = self.learner.export_params()
+        self.params.publish(bundle)
+        return int(bundle["version"])
+
+    def step(self, timeout: float | None = None) -> dict[str, Any]:
+        """One update: wait for the rate limiter, sample, step, update priorities, publish when due."""
+        sampled = self.replay.sample(self.config.learner.batch_size, self.constraint_size, timeout=timeout)
+        result = self.learner.step(sampled.batch)
+        if result.priorities is not None:
+            self.replay.update_priorities(sampled.keys, result.priorities)
+        if self.learner.steps % self.config.learner.publish_period == 0:
+            self.publish()
+        return {
+            "time": time.time(),
+            "role": "learner",
+            "learner_step": self.learner.steps,
+            "param_version": self.learner.param_version,
+            "updates_per_second": self.learner.steps / max(time.monotonic() - self.started, 1e-9),
+            **result.metrics,
+        }
+
+    def run(
+        self, max_steps: int, should_stop: Callable[[], bool] | None = None, timeout: float | None = None
+    ) -> Iterator[dict[str, Any]]:
+        """Steps until `max_steps` (total) or `should_stop()`, yielding each step's metrics row."""
+        if self.learner.param_version == 0:
+            self.publish()  # actors wait for a first version before acting
+        while self.learner.steps < max_steps and not (should_stop and should_stop()):
+            yield self.step(timeout)
