@@ -22,11 +22,11 @@ def _bundle(version: int) -> dict:
     }
 
 
-def _reader(handle, seconds: float, results) -> None:
+def _reader(handle, wanted: int, results) -> None:
     source = SharedParameters.connect(handle)
     seen, torn, last = 0, 0, 0
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
+    deadline = time.monotonic() + 60
+    while seen < wanted and time.monotonic() < deadline:
         bundle = source.fetch(newer_than=last)
         if bundle is None:
             continue
@@ -44,18 +44,18 @@ def test_readers_in_other_processes_always_get_whole_bundles():
     assert isinstance(source, ParameterSource) and source.fetch() is None  # nothing published yet
     context = multiprocessing.get_context("spawn")
     results = context.Queue()
-    readers = [context.Process(target=_reader, args=(source.handle, 3.0, results)) for _ in range(2)]
+    readers = [context.Process(target=_reader, args=(source.handle, 50, results)) for _ in range(2)]
     for reader in readers:
         reader.start()
     version = 0
-    deadline = time.monotonic() + 3.5
-    while time.monotonic() < deadline:
+    deadline = time.monotonic() + 90
+    while any(r.is_alive() for r in readers) and time.monotonic() < deadline:  # publish until both have seen 50
         version += 1
         source.publish(_bundle(version))
     reports = [results.get(timeout=30) for _ in readers]
     for reader in readers:
         reader.join(10)
-    assert all(seen > 10 and torn == 0 and 0 < last <= version for seen, torn, last in reports)
+    assert all(seen == 50 and torn == 0 and 0 < last <= version for seen, torn, last in reports)
     assert source.version() == version
     latest = source.fetch(newer_than=version - 1)
     assert latest["version"] == version and latest["discriminator"] is None
