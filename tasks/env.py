@@ -15,11 +15,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from trail.observations import CAMERA_PREFIX
 from trail.tasks import props as props_lib
 from trail.tasks.definitions import PropView, TaskDef
 from trail.tasks.workspace import Workspace
 
-CAMERA_PREFIX = "pixels_"
 TASK_STATE = "task_state"  # features mode: position + quaternion of every prop, in `props` order
 OBSERVATIONS = ("pixels", "features")
 APPEARANCES = (None, "expert", "agent")

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageDraw
 
-from trail.tasks.env import CAMERA_PREFIX
+from trail.observations import CAMERA_PREFIX
 from trail.tasks.experts import scripted_expert
 from trail.tasks.registry import make, names, resolve
 

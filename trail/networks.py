@@ -17,17 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-CAMERA_PREFIX = "pixels_"
-
-
-def camera_keys(observation_space: gym.spaces.Dict) -> list[str]:
-    """Camera keys of an observation space, sorted so feature order is stable."""
-    return sorted(key for key in observation_space.spaces if key.startswith(CAMERA_PREFIX))
-
-
-def proprio_keys(observation_space: gym.spaces.Dict) -> list[str]:
-    """Non-camera (proprioceptive / task feature) keys, sorted."""
-    return sorted(key for key in observation_space.spaces if not key.startswith(CAMERA_PREFIX))
+from trail.config import Config
+from trail.observations import CAMERA_PREFIX, camera_keys, proprio_keys  # noqa: F401  (re-exported)
 
 
 def mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential:
@@ -230,6 +221,26 @@ class Discriminator(nn.Module):
         if self.logit_bound is not None:
             logits = self.logit_bound * torch.tanh(logits / self.logit_bound)
         return logits
+
+
+def actor_critic_from_config(
+    config: Config, observation_space: gym.spaces.Dict, action_space: gym.spaces.Box
+) -> ActorCritic:
+    """The learner's (and actors') policy and critic as `config.learner` sizes them."""
+    cfg = config.learner
+    return ActorCritic(
+        observation_space, int(math.prod(action_space.shape)), cfg.encoder_channels, cfg.policy_hidden_sizes,
+        cfg.critic_hidden_sizes, cfg.v_min, cfg.v_max, cfg.num_atoms,
+    )  # fmt: skip
+
+
+def discriminator_from_config(config: Config, observation_space: gym.spaces.Dict) -> Discriminator:
+    """D(s) as `config.discriminator` sizes it."""
+    d = config.discriminator
+    return Discriminator(
+        observation_space, d.encoder_channels, d.hidden_sizes, d.input_size, d.use_proprio, d.logit_bound,
+        d.spectral_norm,
+    )  # fmt: skip
 
 
 def parameter_count(module: nn.Module) -> int:

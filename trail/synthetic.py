@@ -13,6 +13,7 @@ import torch
 from torch import Tensor
 
 from trail.batch import Batch
+from trail.observations import camera_keys
 
 PROPRIO_DIM = 12
 ACTION_DIM = 9
@@ -53,7 +54,7 @@ class SyntheticPixels:
         discount: float = 0.99,
         seed: int = 0,
     ) -> None:
-        self.cameras = sorted(key for key in observation_space.spaces if key.startswith("pixels_"))
+        self.cameras = camera_keys(observation_space)
         self.size = observation_space[self.cameras[0]].shape[0]
         self.action_dim = int(np.prod(action_space.shape))
         self.batch_size, self.demo_rows, self.constraint_size = batch_size, demo_rows, constraint_size
