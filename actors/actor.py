@@ -18,7 +18,7 @@ import torch
 
 from trail.actors.early_stopping import NoEarlyStopping, early_stopping
 from trail.config import Config, uses_discriminator
-from trail.networks import ActorCritic, Discriminator
+from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 from trail.params import ParameterSource, ParamsBundle
 from trail.replay.sampler import ReplayError
 from trail.replay.storage import Chunk
@@ -30,17 +30,10 @@ class ActingNetworks:
     """The parts of the learner's networks an actor needs, loaded from parameter bundles."""
 
     def __init__(self, config: Config, observation_space: gym.spaces.Dict, action_space: gym.spaces.Box):
-        cfg, dcfg = config.learner, config.discriminator
-        self.networks = ActorCritic(
-            observation_space, int(np.prod(action_space.shape)), cfg.encoder_channels, cfg.policy_hidden_sizes,
-            cfg.critic_hidden_sizes, cfg.v_min, cfg.v_max, cfg.num_atoms,
-        ).requires_grad_(False)  # fmt: skip
+        self.networks = actor_critic_from_config(config, observation_space, action_space).requires_grad_(False)
         self.discriminator: Discriminator | None = None
         if uses_discriminator(config):
-            self.discriminator = Discriminator(
-                observation_space, dcfg.encoder_channels, dcfg.hidden_sizes, dcfg.input_size, dcfg.use_proprio,
-                dcfg.logit_bound, dcfg.spectral_norm,
-            ).requires_grad_(False)  # fmt: skip
+            self.discriminator = discriminator_from_config(config, observation_space).requires_grad_(False)
         self.version = 0
 
     def load(self, bundle: ParamsBundle) -> None:

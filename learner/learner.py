@@ -16,7 +16,7 @@ from trail.augment import augment_cameras
 from trail.batch import Batch, flatten_steps, take
 from trail.config import Config, uses_discriminator
 from trail.device import resolve_device
-from trail.networks import ActorCritic, Discriminator
+from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 
 ParamsBundle = dict[str, Any]
 
@@ -43,17 +43,7 @@ class Learner:
         self.device = resolve_device(cfg.device)
         self.method = cfg.method
         torch.manual_seed(cfg.seed)
-        action_dim = int(np.prod(action_space.shape))
-        self.networks = ActorCritic(
-            observation_space,
-            action_dim,
-            cfg.encoder_channels,
-            cfg.policy_hidden_sizes,
-            cfg.critic_hidden_sizes,
-            cfg.v_min,
-            cfg.v_max,
-            cfg.num_atoms,
-        ).to(self.device)
+        self.networks = actor_critic_from_config(config, observation_space, action_space).to(self.device)
         self.target = copy.deepcopy(self.networks).requires_grad_(False)
         encoder, policy, critic = self.networks.encoder, self.networks.policy, self.networks.critic
         if self.method == "bc":
@@ -64,15 +54,7 @@ class Learner:
             self.policy_optimizer = torch.optim.Adam(policy.parameters(), cfg.learning_rate)
         self.discriminator: Discriminator | None = None
         if uses_discriminator(config):
-            self.discriminator = Discriminator(
-                observation_space,
-                dcfg.encoder_channels,
-                dcfg.hidden_sizes,
-                dcfg.input_size,
-                dcfg.use_proprio,
-                dcfg.logit_bound,
-                dcfg.spectral_norm,
-            ).to(self.device)
+            self.discriminator = discriminator_from_config(config, observation_space).to(self.device)
             self.discriminator_optimizer = torch.optim.Adam(self.discriminator.parameters(), dcfg.learning_rate)
         self.generator = torch.Generator(self.device).manual_seed(cfg.seed)
         self.steps = 0
