@@ -10,11 +10,9 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from trail.config import Config
+from trail.config import Config, constraint_set_size
 from trail.learner.learner import Learner
 from trail.params import ParameterSource
-
-METHODS_WITH_CONSTRAINING_SETS = ("trail",)
 
 
 class LearnerLoop:
@@ -22,8 +20,7 @@ class LearnerLoop:
 
     def __init__(self, config: Config, learner: Learner, replay: Any, params: ParameterSource):
         self.config, self.learner, self.replay, self.params = config, learner, replay, params
-        uses_sets = config.learner.method in METHODS_WITH_CONSTRAINING_SETS
-        self.constraint_size = config.replay.constraint_batch_size if uses_sets else 0
+        self.constraint_size = constraint_set_size(config)
         self.started = time.monotonic()
 
     def publish(self) -> int:

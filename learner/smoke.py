@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
-from trail.config import Config, demo_rows
+from trail.config import Config, constraint_set_size, demo_rows
 from trail.learner.learner import Learner
 from trail.synthetic import SyntheticPixels, pixel_spaces
 
@@ -22,7 +22,7 @@ def run_smoke(config: Config, report: Callable[[dict[str, float]], None]) -> dic
         action_space,
         config.learner.batch_size,
         demo_rows(config),
-        config.replay.constraint_batch_size if config.learner.method == "trail" else 0,
+        constraint_set_size(config),
         config.learner.discount,
         config.launch.seed,
     )

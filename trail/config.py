@@ -187,6 +187,11 @@ def uses_discriminator(config: Config) -> bool:
     return config.learner.method in ("trail", "gail")
 
 
+def constraint_set_size(config: Config) -> int:
+    """Frames per constraining set a learner batch needs: only TRAIL scores the discriminator on them."""
+    return config.replay.constraint_batch_size if config.learner.method == "trail" else 0
+
+
 def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str, ...] = ()) -> Config:
     """Defaults, then the YAML file at ``path``, then ``section.key=value`` overrides, validated."""
     data: dict[str, Any] = {}

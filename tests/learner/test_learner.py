@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from trail.batch import Batch
-from trail.config import Config, demo_rows, validate_config
+from trail.config import Config, constraint_set_size, demo_rows, validate_config
 from trail.learner import Learner
 from trail.learner.diagnostics import spurious_feature_run
 from trail.losses import imitation_reward
@@ -41,7 +41,7 @@ def small_config(method: str = "gail", **sections: dict) -> Config:
 def pixel_setup(config: Config) -> tuple[Learner, SyntheticPixels]:
     space, action = pixel_spaces(config.env.image_size)
     learner = Learner(config, space, action)
-    constraint = config.replay.constraint_batch_size if config.learner.method == "trail" else 0
+    constraint = constraint_set_size(config)
     return learner, SyntheticPixels(space, action, config.learner.batch_size, demo_rows(config), constraint, seed=3)
 
 
