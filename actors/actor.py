@@ -34,7 +34,7 @@ class ActingNetworks:
         self.discriminator: Discriminator | None = None
         if uses_discriminator(config):
             self.discriminator = discriminator_from_config(config, observation_space).requires_grad_(False)
-        self.version = 0
+        self.version = self.learner_step = 0
 
     def load(self, bundle: ParamsBundle) -> None:
         self.networks.encoder.load_state_dict(bundle["encoder"])
@@ -42,6 +42,18 @@ class ActingNetworks:
         if self.discriminator is not None and bundle.get("discriminator") is not None:
             self.discriminator.load_state_dict(bundle["discriminator"])
         self.version = int(bundle["version"])
+        self.learner_step = int(bundle.get("learner_step", 0))
+
+    def bundle(self, version: int = 0) -> ParamsBundle:
+        """These networks as a parameter bundle: the template a `SharedParameters` segment is laid out from."""
+        discriminator = self.discriminator
+        return {
+            "version": version,
+            "learner_step": 0,
+            "encoder": self.networks.encoder.state_dict(),
+            "policy": self.networks.policy.state_dict(),
+            "discriminator": None if discriminator is None else discriminator.state_dict(),
+        }
 
     @staticmethod
     def _batch(observation: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -70,6 +82,7 @@ class ActorStats:
     last_return: float = 0.0
     last_success: float = 0.0  # the last finished episode's return / episode length
     param_version: int = 0
+    learner_step: int = 0  # the learner step that produced the parameters acting now
     version_lag: int = 0
 
     def row(self) -> dict[str, Any]:
@@ -87,8 +100,17 @@ class Actor:
         replay: Any,  # ReplayClient
         params: ParameterSource,
         seed: int,
+        *,
+        episode_offset: int = 0,
+        report: Callable[[dict[str, Any]], None] | None = None,
     ):
+        """`episode_offset` keeps episode ids unique across restarts; `report` gets a stats row after an
+        episode at most every `launch.actor_log_seconds`, and when `run` returns."""
         self.config, self.actor_id, self.env, self.replay, self.params = config, actor_id, env, replay, params
+        if not 0 <= episode_offset < EPISODE_ID_STRIDE:
+            raise ValueError(f"episode_offset = {episode_offset}: expected 0 <= offset < {EPISODE_ID_STRIDE}")
+        self.episode_offset, self.report = episode_offset, report
+        self._reported = time.monotonic()
         self.networks = ActingNetworks(config, env.observation_space, env.action_space)
         self.rng = np.random.default_rng(seed)
         self.seed = seed
@@ -107,6 +129,7 @@ class Actor:
             if bundle is not None:
                 self.networks.load(bundle)
                 self.stats.param_version = self.networks.version
+                self.stats.learner_step = self.networks.learner_step
             if bundle is not None or not wait or self.networks.version > 0:
                 break
             if time.monotonic() > deadline:
@@ -123,11 +146,16 @@ class Actor:
         target = None if steps is None else self.stats.actor_steps + steps
         while (target is None or self.stats.actor_steps < target) and not (should_stop and should_stop()):
             self._episode(target, should_stop)
+            if self.report is not None and time.monotonic() - self._reported >= self.config.launch.actor_log_seconds:
+                self._reported = time.monotonic()
+                self.report(self.stats.row())
+        if self.report is not None:
+            self.report(self.stats.row())
         return self.stats
 
     def _episode(self, target: int | None, should_stop: Callable[[], bool] | None) -> None:
         cfg = self.config.actor
-        episode = self.actor_id * EPISODE_ID_STRIDE + self.stats.episodes
+        episode = self.actor_id * EPISODE_ID_STRIDE + self.episode_offset + self.stats.episodes
         observation, _ = self.env.reset(seed=int(self.rng.integers(2**31)))
         self.stopping.reset()
         frames, actions, rewards, versions = [observation], [], [], []
@@ -183,23 +211,49 @@ class Actor:
 
 
 def actor_process(config: Config, actor_id: int, replay_handle: Any, params_handle: Any, steps: int | None,
-                  seed: int, results: Any = None, stop: Any = None) -> None:  # fmt: skip
+                  seed: int, results: Any = None, stop: Any = None, run_dir: str | None = None,
+                  episode_offset: int = 0) -> None:  # fmt: skip
     """Process entry point for the local backend: attach to the shared replay and parameters, then run.
 
-    Runs `steps` env steps (None: until `stop`, a multiprocessing Event, is set); puts its stats row on `results`.
+    Runs `steps` env steps (None: until `stop`, a multiprocessing Event, is set); puts its final stats row on
+    `results`. With `run_dir` it logs to ``logs/actor-<id>.log``, appends its rows to metrics.jsonl and leaves
+    Ctrl-C to the launcher (which sets `stop`).
     """
+    import signal
+
+    from trail.metrics import MetricsWriter
     from trail.params import SharedParameters
     from trail.replay.client import LocalReplay
+    from trail.rundir import RunDir
     from trail.tasks.factory import env_from_config
 
     torch.set_num_threads(1)  # one core per actor; the learner gets the rest
+    writer, log = None, None
+    if run_dir is not None:
+        from trail.proclog import setup_process_logging
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        run = RunDir(run_dir)
+        log = setup_process_logging(run.logs, f"actor-{actor_id}")
+        writer = MetricsWriter(run.metrics_file)
+        log.info("starting: seed %d, episode ids from %d", seed, actor_id * EPISODE_ID_STRIDE + episode_offset)
     replay, params = LocalReplay.connect(replay_handle), SharedParameters.connect(params_handle)
     env = env_from_config(config.env, seed=seed)
     try:
-        stats = Actor(config, actor_id, env, replay, params, seed).run(steps, stop.is_set if stop else None)
+        actor = Actor(config, actor_id, env, replay, params, seed, episode_offset=episode_offset,
+                      report=writer.write if writer else None)  # fmt: skip
+        stats = actor.run(steps, stop.is_set if stop else None)
         if results is not None:
             results.put(stats.row())
+        if log is not None:
+            log.info("stopped after %d env steps, %d episodes", stats.actor_steps, stats.episodes)
+    except Exception:
+        if log is not None:
+            log.exception("actor failed")
+        raise
     finally:
         env.close()
         replay.close()
         params.close()
+        if writer is not None:
+            writer.close()

@@ -19,6 +19,7 @@ from trail.device import resolve_device
 from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 
 ParamsBundle = dict[str, Any]
+_OPTIMIZERS = ("critic_optimizer", "policy_optimizer", "discriminator_optimizer")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,6 +178,39 @@ class Learner:
         loss.backward()
         self.policy_optimizer.step()
         return metrics
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs (tensors and plain data only, for `torch.load(weights_only=True)`)."""
+
+        def optimizer(name: str) -> dict[str, Any] | None:
+            return getattr(self, name).state_dict() if hasattr(self, name) else None
+
+        return {
+            "method": self.method,
+            "steps": self.steps,
+            "param_version": self.param_version,
+            "networks": self.networks.state_dict(),
+            "target": self.target.state_dict(),
+            "discriminator": None if self.discriminator is None else self.discriminator.state_dict(),
+            "optimizers": {name: optimizer(name) for name in _OPTIMIZERS},
+            "generator": self.generator.get_state(),
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore `state_dict()` output of a learner built from the same config."""
+        if state["method"] != self.method:
+            raise ValueError(f"checkpoint was trained with method {state['method']!r}, this learner is {self.method!r}")
+        self.networks.load_state_dict(state["networks"])
+        self.target.load_state_dict(state["target"])
+        if self.discriminator is not None:
+            self.discriminator.load_state_dict(state["discriminator"])
+        for name, saved in state["optimizers"].items():
+            if saved is not None and hasattr(self, name):
+                getattr(self, name).load_state_dict(saved)
+        self.generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+        self.steps, self.param_version = int(state["steps"]), int(state["param_version"])
 
     def export_params(self) -> ParamsBundle:
         """A new versioned bundle of what actors need: encoder, policy, discriminator (CPU tensors)."""

@@ -21,7 +21,7 @@ class LearnerLoop:
     def __init__(self, config: Config, learner: Learner, replay: Any, params: ParameterSource):
         self.config, self.learner, self.replay, self.params = config, learner, replay, params
         self.constraint_size = constraint_set_size(config)
-        self.started = time.monotonic()
+        self._origin: tuple[int, float] | None = None  # (learner step, time) of the first step() call
 
     def publish(self) -> int:
         """Export and publish the current parameters; returns their version."""
@@ -31,6 +31,8 @@ class LearnerLoop:
 
     def step(self, timeout: float | None = None) -> dict[str, Any]:
         """One update: wait for the rate limiter, sample, step, update priorities, publish when due."""
+        if self._origin is None:
+            self._origin = (self.learner.steps, time.monotonic())
         sampled = self.replay.sample(self.config.learner.batch_size, self.constraint_size, timeout=timeout)
         result = self.learner.step(sampled.batch)
         if result.priorities is not None:
@@ -38,19 +40,20 @@ class LearnerLoop:
         if self.learner.steps % self.config.learner.publish_period == 0:
             self.publish()
         return {
+            **result.metrics,
             "time": time.time(),
             "role": "learner",
             "learner_step": self.learner.steps,
             "param_version": self.learner.param_version,
-            "updates_per_second": self.learner.steps / max(time.monotonic() - self.started, 1e-9),
-            **result.metrics,
+            "updates_per_second": (self.learner.steps - self._origin[0])
+            / max(time.monotonic() - self._origin[1], 1e-9),
         }
 
     def run(
         self, max_steps: int, should_stop: Callable[[], bool] | None = None, timeout: float | None = None
     ) -> Iterator[dict[str, Any]]:
         """Steps until `max_steps` (total) or `should_stop()`, yielding each step's metrics row."""
-        if self.learner.param_version == 0:
-            self.publish()  # actors wait for a first version before acting
+        if self.params.version() != self.learner.param_version or self.learner.param_version == 0:
+            self.publish()  # actors wait for a version; a resumed learner republishes into fresh shared memory
         while self.learner.steps < max_steps and not (should_stop and should_stop()):
             yield self.step(timeout)

@@ -23,11 +23,13 @@ class ReplayCheckpointError(RuntimeError):
 
 
 def _table_state(storage: EpisodeStorage) -> dict[str, np.ndarray]:
-    reserved = storage.reserved()
-    rows = min(reserved, storage.capacity)
+    # Counters and commit log first, together: the snapshot then names only chunks committed by now, whose
+    # frames are complete while writers go on (until the ring wraps onto them).
+    with storage._lock:
+        control, commit_log = storage._control.copy(), storage._commit_log.copy()
+    rows = min(int(control[0]), storage.capacity)
     state = {f"data.{name}": array[:rows] for name, array in storage.arrays.items()}
-    state["control"] = storage._control.copy()
-    state["commit_log"] = storage._commit_log.copy()
+    state["control"], state["commit_log"] = control, commit_log
     return state
 
 

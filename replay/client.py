@@ -116,11 +116,13 @@ class LocalReplay:
         discount: float = 0.99,
         seed: int = 0,
         rate_limit_batch: int | None = None,
+        rate_limit_chunk: int = 1,
     ) -> LocalReplay:
         """The owner: allocates the agent table (`config.capacity` frames) and, if asked, random-policy tables.
 
         With `rate_limit_batch` (the learner's batch size) inserts and samples of the agent table wait for each
-        other to keep `samples_per_insert` (`SampleToInsertRatio`); without it they never wait.
+        other to keep `samples_per_insert` (`SampleToInsertRatio`); without it they never wait. `rate_limit_chunk`
+        is the actors' chunk size (inserts are whole chunks; the ratio's slack must admit one).
         """
         fields = slot_fields(observation_space, int(np.prod(action_space.shape)))
         tables = {"agent": EpisodeStorage(fields, config.capacity, shared=True)}
@@ -130,7 +132,11 @@ class LocalReplay:
         rate = None
         if rate_limit_batch is not None:
             rate = SampleToInsertRatio.from_tolerance(
-                config.samples_per_insert, config.min_size, config.samples_per_insert_tolerance, rate_limit_batch
+                config.samples_per_insert,
+                config.min_size,
+                config.samples_per_insert_tolerance,
+                rate_limit_batch,
+                rate_limit_chunk,
             )
         return cls(config, tables, owner=True, discount=discount, seed=seed, rate=rate)
 

@@ -102,8 +102,10 @@ class TableIndex:
         early = slots[arrays["step"][slots] < self.early_frames]
         self.early.update(early, 1.0)
         waiting = self._pending.pop(episode, np.empty(0, np.int64))
-        waiting = waiting[self.position[waiting] >= 0]
-        candidates = np.concatenate([waiting, slots[kind == FRAME]])
+        # A waiting slot may have been overwritten since (by another episode, or by this one's later frames):
+        # only still-live, not-yet-ready slots of this episode wait on, each once, or `_size` would drift.
+        live = (self.position[waiting] >= 0) & (arrays["episode"][waiting] == episode) & ~self.ready[waiting]
+        candidates = np.unique(np.concatenate([waiting[live], slots[kind == FRAME]]))
         complete = self._complete(candidates)
         newly = candidates[complete]
         self.ready[newly] = True

@@ -18,9 +18,14 @@ class SampleToInsertRatio:
     error: float  # slack in sampled transitions either side of the target ratio
 
     @classmethod
-    def from_tolerance(cls, samples_per_insert: float, min_size: int, tolerance: float, batch_size: int):
-        """Acme's convention: error = tolerance * min_size * spi, but never less than two learner batches."""
-        return cls(samples_per_insert, min_size, max(tolerance * min_size * samples_per_insert, 2.0 * batch_size))
+    def from_tolerance(
+        cls, samples_per_insert: float, min_size: int, tolerance: float, batch_size: int, chunk_size: int = 1
+    ) -> SampleToInsertRatio:
+        """Acme's convention: error = tolerance * min_size * spi, but never less than two learner batches, nor
+        than half of one actor chunk's worth of samples plus a batch: inserts come in whole chunks, and a band
+        narrower than that can leave the learner unable to sample and the actors unable to insert at once."""
+        error = max(tolerance * min_size * samples_per_insert, 2.0 * batch_size)
+        return cls(samples_per_insert, min_size, max(error, (samples_per_insert * chunk_size + batch_size) / 2 + 1))
 
     def _diff(self, inserted: int, sampled: int) -> float:
         return self.samples_per_insert * inserted - sampled

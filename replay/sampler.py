@@ -135,6 +135,8 @@ class ReplaySampler:
             if sampled is not None:
                 return sampled
             self.refresh()
+            if n_agent and self.agent.size == 0:  # writers turned the whole ring over meanwhile
+                raise ReplayError("replay has no sampleable agent transitions yet")
         raise ReplayError("replay writers overwrote every sample for 100 attempts; capacity is too small")
 
     def _try(self, batch_size: int, n_agent: int, n_demo: int, n_constraint: int) -> SampledBatch | None:

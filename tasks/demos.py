@@ -233,6 +233,11 @@ def _data_path(dataset: str | Path, root: Path | str | None = None) -> Path:
     raise DemoError(f"demonstration dataset {str(dataset)!r} not found (no directory {path}, no {by_id})")
 
 
+def dataset_dir(dataset: str | Path, root: Path | str | None = None) -> Path:
+    """The directory of a dataset given as an id under `root` / $MINARI_DATASETS_PATH or as a directory."""
+    return _data_path(dataset, root).parent
+
+
 def _storage(dataset: str | Path, root: Path | str | None = None) -> MinariStorage:
     path = _data_path(dataset, root)
     try:

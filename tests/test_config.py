@@ -134,7 +134,35 @@ def _cuda() -> bool:
     return torch.cuda.is_available()
 
 
-def test_cli_runs_the_learner_smoke_job():
-    result = launch("--config", "configs/ci.yaml", "--set", "launch.max_learner_steps=3")
-    assert result.returncode == 0, result.stderr
-    assert "[learner] done: 3 steps, method trail" in result.stdout
+def test_method_configs_overlay_their_base(tmp_path):
+    methods = {
+        "trail": ("trail", "early", "adaptive", False),
+        "trail_random": ("trail", "random", "adaptive", False),
+        "gail": ("gail", "early", "none", False),
+        "gail_aes": ("gail", "early", "adaptive", False),
+        "gail_spectral": ("gail", "early", "none", True),
+        "d4pgfd": ("d4pgfd", "early", "none", False),
+        "bc": ("bc", "early", "none", False),
+        "oracle": ("oracle", "early", "none", False),
+    }
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    for name, (method, source, stopping, spectral) in methods.items():
+        config = load_config(configs / f"{name}.yaml")
+        got = (config.learner.method, config.replay.constraint_source, config.actor.early_stopping,
+               config.discriminator.spectral_norm)  # fmt: skip
+        assert got == (method, source, stopping, spectral), name
+        assert config.env.task == "jaco/lift" and config.replay.demo_episodes == 100  # from base.yaml
+
+
+def test_a_base_chain_merges_sections_and_refuses_cycles(tmp_path):
+    (tmp_path / "a.yaml").write_text("learner: {batch_size: 64, seed: 3}\nenv: {image_size: 32}\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\nlearner: {batch_size: 128}\n")
+    config = load_config(tmp_path / "b.yaml", ["learner.seed=4"])
+    assert (config.learner.batch_size, config.learner.seed, config.env.image_size) == (128, 4, 32)
+    (tmp_path / "c.yaml").write_text("base: d.yaml\n")
+    (tmp_path / "d.yaml").write_text("base: c.yaml\n")
+    with pytest.raises(ConfigError, match="includes itself"):
+        load_config(tmp_path / "c.yaml")
+    (tmp_path / "e.yaml").write_text("base: nowhere.yaml\n")
+    with pytest.raises(ConfigError, match=r"nowhere\.yaml"):
+        load_config(tmp_path / "e.yaml")

@@ -78,6 +78,8 @@ class LearnerConfig(_Section):
     method: Literal["trail", "gail", "d4pgfd", "bc", "oracle"] = "trail"
     # auto: CUDA when available, else CPU; or any torch device string ("cpu", "cuda:1").
     device: str = "auto"
+    # Torch CPU threads of the learner process (null: the cores the actors and the evaluator leave free).
+    threads: int | None = Field(default=None, gt=0)
     batch_size: int = Field(default=256, gt=0)
     learning_rate: float = Field(default=1e-4, gt=0.0)
     discount: float = Field(default=0.99, ge=0.0, le=1.0)
@@ -113,6 +115,14 @@ class ReplayConfig(_Section):
     demo_fraction: float = Field(default=0.25, ge=0.0, le=1.0)
     # Demonstrations are sampled uniformly unless this is on (then with the agent table's alpha and beta).
     demo_prioritized: bool = False
+    # Demonstrations: a Minari dataset id (under $MINARI_DATASETS_PATH) or directory written by trail-demos;
+    # null records `demo_episodes` (+ `holdout_episodes` held out) with the scripted expert into the run dir.
+    demos: str | None = None
+    holdout_demos: str | None = None
+    demo_episodes: int = Field(default=100, gt=0)
+    holdout_episodes: int = Field(default=25, ge=0)
+    # Random-policy episodes recorded into each random table (constraint_source: random).
+    random_episodes: int = Field(default=10, gt=0)
     n_step: int = Field(default=1, gt=0)
     # Constraining sets: the first K frames of every episode, or frames of a random policy.
     constraint_frames: int = Field(default=10, ge=1, le=20)
@@ -137,13 +147,38 @@ class ActorConfig(_Section):
     fixed_stop_step: int = Field(default=50, gt=0)
 
 
+class EvalConfig(_Section):
+    """The evaluator process: noise-free, AES-free episodes on fixed seeds every `period` learner steps."""
+
+    # Episodes per evaluation (0: no evaluator process).
+    episodes: int = Field(default=10, ge=0)
+    period: int = Field(default=1000, gt=0)
+    # Evaluation episodes reset with seeds seed, seed + 1, ... (the same ones every time; demonstrations use
+    # seeds from 0 and held-out ones from 1_000_000).
+    seed: int = Field(default=2_000_000, ge=0)
+    # At most this many demonstration frames (train and holdout each) are scored for the mean D(s).
+    demo_frames: int = Field(default=1000, gt=0)
+
+
 class LaunchConfig(_Section):
-    """How a run is laid out and when it ends."""
+    """How a run is laid out, when it ends, how often it checkpoints and reports."""
 
     actors: int = Field(default=2, gt=0)
     backend: Literal["local", "ray"] = "local"
-    max_learner_steps: int = Field(default=20, gt=0)
-    max_wall_seconds: float = Field(default=300.0, gt=0.0)
+    # The run ends at whichever of these comes first.
+    max_learner_steps: int = Field(default=1_000_000, gt=0)
+    max_wall_seconds: float = Field(default=600.0, gt=0.0)
+    # End the run early once an evaluation's success reaches this (null: never), e.g. for learning checks.
+    target_success: float | None = Field(default=None, gt=0.0, le=1.0)
+    checkpoint_period: int = Field(default=1000, gt=0)
+    keep_checkpoints: int = Field(default=3, gt=0)
+    # Whether checkpoints hold the replay's contents too (needed to resume with the data).
+    checkpoint_replay: bool = True
+    # A learner row goes to metrics.jsonl every this many steps; actor rows every this many seconds.
+    learner_log_period: int = Field(default=10, gt=0)
+    actor_log_seconds: float = Field(default=5.0, gt=0.0)
+    # Seconds each process gets to stop after Ctrl-C / SIGTERM / the end of the run before it is killed.
+    stop_timeout: float = Field(default=10.0, gt=0.0)
     seed: int = 0
 
 
@@ -155,6 +190,7 @@ class Config(_Section):
     learner: LearnerConfig = Field(default_factory=LearnerConfig)
     discriminator: DiscriminatorConfig = Field(default_factory=DiscriminatorConfig)
     actor: ActorConfig = Field(default_factory=ActorConfig)
+    eval: EvalConfig = Field(default_factory=EvalConfig)
     launch: LaunchConfig = Field(default_factory=LaunchConfig)
 
     @model_validator(mode="after")
@@ -216,7 +252,8 @@ def config_to_yaml(config: Config) -> str:
     return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    """A config file's sections, on top of the file its top-level ``base:`` names (relative to it), if any."""
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} does not exist: expected a YAML file")
     try:
@@ -229,7 +266,23 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"config file {str(path)!r}: expected a mapping of sections, got {type(data).__name__}")
-    return data
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"config file {str(path)!r}: base = {base!r}: expected the path of a YAML file")
+    base_path = (path.parent / base).resolve()
+    if base_path in seen:
+        raise ConfigError(f"config file {str(path)!r}: base {base!r} includes itself")
+    return _merge(_read_yaml(base_path, (*seen, path.resolve())), data)
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in top.items():
+        both = isinstance(value, dict) and isinstance(merged.get(key), dict)
+        merged[key] = _merge(merged[key], value) if both else value
+    return merged
 
 
 def _parse_override(override: str) -> tuple[str, Any]:

@@ -31,6 +31,20 @@ def mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential
     return nn.Sequential(*layers)
 
 
+def layer_norm_mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential:
+    """D4PG's head torso (Acme's LayerNormMLP): Linear -> LayerNorm -> tanh, then ELU layers, linear out.
+
+    The layer norm makes the heads indifferent to the scale of raw proprioception (force/torque sensors
+    read tens of newtons next to centimetre positions), which plain ReLU layers learn around only slowly.
+    """
+    layers: list[nn.Module] = []
+    for i, width in enumerate(hidden_sizes):
+        layers += [nn.Linear(in_dim, width), *((nn.LayerNorm(width), nn.Tanh()) if i == 0 else (nn.ELU(),))]
+        in_dim = width
+    layers.append(nn.Linear(in_dim, out_dim))
+    return nn.Sequential(*layers)
+
+
 class _ResidualBlock(nn.Module):
     """Two pre-activation 3x3 convs, the first with stride 2; parameter-free shortcut (pool + zero pad)."""
 
@@ -132,7 +146,11 @@ class Policy(nn.Module):
 
     def __init__(self, feature_dim: int, action_dim: int, hidden_sizes: Sequence[int] = (300, 200)) -> None:
         super().__init__()
-        self.net = mlp(feature_dim, hidden_sizes, action_dim)
+        self.net = layer_norm_mlp(feature_dim, hidden_sizes, action_dim)
+        last = self.net[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.uniform_(last.weight, -1e-4, 1e-4)  # near-zero first actions, as in D4PG
+        nn.init.zeros_(last.bias)
 
     def forward(self, features: Tensor) -> Tensor:
         return torch.tanh(self.net(features))
@@ -151,7 +169,7 @@ class DistributionalCritic(nn.Module):
         num_atoms: int = 21,
     ) -> None:
         super().__init__()
-        self.net = mlp(feature_dim + action_dim, hidden_sizes, num_atoms)
+        self.net = layer_norm_mlp(feature_dim + action_dim, hidden_sizes, num_atoms)
         self.register_buffer("atoms", torch.linspace(v_min, v_max, num_atoms))
 
     def forward(self, features: Tensor, action: Tensor) -> Tensor:

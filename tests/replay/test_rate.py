@@ -61,3 +61,20 @@ def test_a_writer_and_a_sampler_settle_on_the_ratio():
     error = replay.rate.error
     assert abs(4.0 * inserted - sampled - 4.0 * 50) <= error + 4.0 * 5  # within the band, up to one chunk
     replay.close()
+
+
+def test_whole_chunk_inserts_and_batch_samples_never_deadlock():
+    # min_size 200, 32 samples per insert, 50-transition chunks: a band of two batches alone (640 either side)
+    # is narrower than one chunk's 1600 samples, so both sides could end up waiting for each other.
+    for chunk, batch in ((50, 32), (25, 256), (200, 64)):
+        rate = SampleToInsertRatio.from_tolerance(32.0, 200, 0.1, batch, chunk)
+        inserted = sampled = 0
+        for _ in range(2000):
+            can_insert = rate.can_insert(inserted, sampled, chunk)
+            can_sample = rate.can_sample(inserted, sampled, batch)
+            assert can_insert or can_sample, (chunk, batch, inserted, sampled)
+            if can_sample:
+                sampled += batch
+            else:
+                inserted += chunk
+        assert sampled > 0 and abs(32.0 * inserted - sampled - 32.0 * 200) <= rate.error + 32.0 * chunk

@@ -12,21 +12,14 @@ from typing import Any
 
 import yaml
 
+from trail.cli.common import Parser, UsageError
+
 PROG = "trail-demos"
 Track = Callable[[str, int], Callable[[int, int], None]]  # (label, episodes wanted) -> progress callback
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, not argparse's usage block
-        raise _UsageError(message)
-
-
 def parser() -> argparse.ArgumentParser:
-    parser = _Parser(
+    parser = Parser(
         prog=PROG,
         description="Record successful scripted-expert episodes of a task as Minari datasets "
         "trail/<task>[-<variant>]/expert-v0 (train) and .../holdout-v0 (holdout, from other seeds).",
@@ -132,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser().parse_args(argv)
         variant = parse_variant(args.sets)
         _check_counts(args)
-    except (_UsageError, ValueError) as error:
+    except (UsageError, ValueError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
 

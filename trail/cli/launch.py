@@ -1,22 +1,25 @@
-"""``trail-launch``: resolve the config and run the job (for now: the single-process learner smoke run)."""
+"""``trail-launch``: resolve the config, prepare the run directory and its demonstrations, run the job."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Sequence
+from pathlib import Path
 
+from trail.cli.common import Parser, UsageError
 from trail.config import ConfigError, config_to_yaml, load_config
 
 PROG = "trail-launch"
-_SHOWN = ("critic_loss", "policy_loss", "discriminator_loss", "accuracy", "constraint_accuracy", "reward_mean")
 
 
 def parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog=PROG,
-        description="Run TRAIL. Until the actor/replay loop lands this trains the learner on synthetic "
-        "expert/agent pixel batches for launch.max_learner_steps steps (or launch.max_wall_seconds).",
+        description="Run TRAIL: actors, replay, learner and evaluator as processes on this machine, until "
+        "launch.max_learner_steps or launch.max_wall_seconds. With no arguments: the paper's TRAIL on jaco/lift "
+        "from pixels, 2 actors, 10 minutes, demonstrations recorded by the scripted expert.",
     )
     parser.add_argument("--config", metavar="FILE", help="YAML config (sections env, replay, learner, ...)")
     parser.add_argument(
@@ -28,57 +31,103 @@ def parser() -> argparse.ArgumentParser:
         help="override one config value, e.g. --set learner.batch_size=64 (repeatable)",
     )
     parser.add_argument("--actors", type=int, metavar="N", help="number of actor processes (launch.actors)")
+    parser.add_argument("--run-dir", metavar="DIR", help="where the run writes (default: runs/<date>-<time>)")
+    parser.add_argument(
+        "--resume", nargs="?", const="", metavar="DIR", help="continue the stopped run in DIR (or in --run-dir)"
+    )
+    parser.add_argument("--force", action="store_true", help="start over in a non-empty run dir (demos are kept)")
     parser.add_argument("--print-config", action="store_true", help="print the resolved config as YAML and exit")
     return parser
 
 
+def _run_dir(args: argparse.Namespace) -> Path:
+    if args.resume is not None:
+        if args.force:
+            raise UsageError("--resume and --force exclude each other: expected one of them")
+        if args.config:
+            raise UsageError("--config with --resume: expected no --config (the run's config.yaml is used; use --set)")
+        if args.resume and args.run_dir and Path(args.resume) != Path(args.run_dir):
+            raise UsageError(f"--resume {args.resume} and --run-dir {args.run_dir}: expected one directory")
+        chosen = args.resume or args.run_dir
+        if not chosen:
+            raise UsageError("--resume: expected the run directory to continue (--resume DIR)")
+        return Path(chosen)
+    if args.run_dir:
+        return Path(args.run_dir)
+    return Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    try:
+        args = parser().parse_args(argv)
+    except UsageError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
     overrides = list(args.overrides)
     if args.actors is not None:
         overrides.append(f"launch.actors={args.actors}")
+    from trail.rundir import RunDir, RunDirError
+
     try:
-        config = load_config(args.config, overrides)
-    except ConfigError as error:
+        path = _run_dir(args)
+        run = RunDir(path)
+        config = run.read_config(overrides) if args.resume is not None else load_config(args.config, overrides)
+    except (ConfigError, UsageError, RunDirError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
     if args.print_config:
         sys.stdout.write(config_to_yaml(config))
         return 0
+    if config.launch.backend != "local":
+        print(f"{PROG}: error: launch.backend = {config.launch.backend!r}: expected 'local' (Ray is not built yet)",
+              file=sys.stderr)  # fmt: skip
+        return 2
 
-    # torch is imported only now, so --print-config and config errors stay fast.
+    # torch, MuJoCo and Minari load only now, so --help, --print-config and usage errors stay fast.
+    from trail.backends.local import run_local
     from trail.device import resolve_device
-    from trail.learner.smoke import run_smoke
+    from trail.learner.checkpoint import latest_checkpoint
+    from trail.proclog import setup_process_logging
+    from trail.rundir import ensure_demos
+    from trail.status import StatusDisplay
+    from trail.tasks.demos import DemoError
 
     try:
         resolve_device(config.learner.device)
     except ValueError as error:
         print(f"{PROG}: error: learner.{error}", file=sys.stderr)
         return 2
-    if config.env.observation != "pixels":
-        print(
-            f"{PROG}: error: env.observation = {config.env.observation!r}: the synthetic run expects 'pixels'",
-            file=sys.stderr,
-        )
-        return 2
-
-    total = config.launch.max_learner_steps
-    every = max(1, total // 20)
-
-    def report(metrics: dict[str, float]) -> None:
-        step = int(metrics["learner_step"])
-        if step % every == 0 or step == total or step == 1:
-            shown = " ".join(f"{key}={metrics[key]:.4g}" for key in _SHOWN if key in metrics)
-            rate = metrics["updates_per_second"]
-            print(f"[learner] step {step}/{total} {rate:.2f} updates/s {shown}", flush=True)
-
     try:
-        final = run_smoke(config, report)
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
-    print(f"[learner] done: {int(final.get('learner_step', 0))} steps, method {config.learner.method}", flush=True)
-    return 0
+        if config.replay.demos is not None:
+            ensure_demos(config, run)  # a named dataset must exist before the run dir is touched
+        run.prepare(resume=args.resume is not None, force=args.force)
+    except (RunDirError, DemoError) as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    logger = setup_process_logging(run.logs, "launcher", capture_stderr=False)
+    display = StatusDisplay()
+    run.write_config(config)
+    state = run.read_state()
+    try:
+        demos = ensure_demos(config, run, workers=2, say=display.say)
+    except DemoError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 1
+    state["demos"] = {"train": demos.train, "holdout": demos.holdout}
+    run.write_state(state)
+    resume_from = latest_checkpoint(run.checkpoints) if args.resume is not None else None
+    if args.resume is not None:
+        fresh = f"{run.path} has no checkpoint yet: the learner starts from scratch, keeping the run's files"
+        display.say(f"resuming {run.path} from {resume_from}" if resume_from else fresh)
+    cfg = config.launch
+    display.say(
+        f"run {run.path}: {config.learner.method} on {config.env.task} ({config.env.observation}), "
+        f"{cfg.actors} actors, until step {cfg.max_learner_steps} or {cfg.max_wall_seconds:g} s"
+    )
+    logger.info("starting the run in %s", run.path)
+    code = run_local(config, run, resume_from=resume_from, display=display)
+    display.say(f"done (exit code {code}); metrics in {run.metrics_file}, checkpoints in {run.checkpoints}")
+    return code
 
 
 if __name__ == "__main__":

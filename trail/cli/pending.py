@@ -6,7 +6,6 @@ import argparse
 import sys
 
 _PENDING = {
-    "trail-eval": "evaluates a trained policy and writes a video with discriminator scores (loop issue)",
     "trail-dashboard": "opens a run's Rerun recording with the discriminator blueprint (dashboards issue)",
     "trail-plot": "draws learning curves from metrics.jsonl (dashboards issue)",
     "trail-experiment": "runs method x task x seed matrices and reports them (experiments issue)",
@@ -18,10 +17,6 @@ def _pending(prog: str) -> int:
     parser.parse_known_args()
     print(f"{prog}: not available yet: {_PENDING[prog]}", file=sys.stderr)
     return 2
-
-
-def evaluate() -> int:
-    return _pending("trail-eval")
 
 
 def dashboard() -> int:

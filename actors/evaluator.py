@@ -1,0 +1,248 @@
+"""The evaluator: noise-free, AES-free episodes on fixed seeds, plus the mean D(s) on demos and on the agent.
+
+Every `eval.period` learner steps it loads the newest published bundle, runs `eval.episodes` episodes with
+the deterministic policy (seeds `eval.seed + i`, the same every time, so curves compare like with like) to the
+env's time limit, and writes one evaluator row: success rate, return, and the mean discriminator score on the
+training demonstrations, the held-out demonstrations and its own frames (the data of the paper's Figure 10:
+a D that scores held-out demos far below training ones has overfit to them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from trail.actors.actor import ActingNetworks
+from trail.config import Config, uses_discriminator
+from trail.observations import camera_keys
+from trail.params import ParameterSource, ParamsBundle
+
+SCORE_BATCH = 256  # frames per discriminator forward pass when scoring stored frames
+
+
+@dataclasses.dataclass
+class EpisodeResult:
+    """One evaluation episode: T steps, and T+1 frames (the reset's first) for `scores` and `frames`."""
+
+    return_: float
+    success: bool  # info["success"] after the last step
+    length: int
+    rewards: list[float] = dataclasses.field(default_factory=list)  # per step (T)
+    scores: list[float] = dataclasses.field(default_factory=list)  # D(s) per frame (T+1); empty without D
+    frames: list[np.ndarray] | None = None  # the first camera's images (T+1) when recorded, for video
+
+
+def _spaced(count: int, limit: int) -> np.ndarray:
+    """Indices of at most `limit` of `count` items, evenly spaced and including both ends."""
+    if count <= limit:
+        return np.arange(count)
+    return np.linspace(0, count - 1, num=limit).round().astype(np.int64)
+
+
+@torch.no_grad()
+def score_frames(networks: ActingNetworks, observations: dict[str, np.ndarray]) -> np.ndarray:
+    """D(s) = sigmoid(logit) of every frame of stacked `observations` (key -> (N, ...)), in batches."""
+    if networks.discriminator is None:
+        raise ValueError("this method has no discriminator to score frames with")
+    count = len(next(iter(observations.values())))
+    scores = []
+    for start in range(0, count, SCORE_BATCH):
+        batch = {key: torch.from_numpy(np.ascontiguousarray(v[start : start + SCORE_BATCH])) for key, v in
+                 observations.items()}  # fmt: skip
+        scores.append(torch.sigmoid(networks.discriminator(batch)).numpy())
+    return np.concatenate(scores) if scores else np.zeros(0, np.float32)
+
+
+def mean_score(networks: ActingNetworks, observations: dict[str, np.ndarray] | None, limit: int) -> float | None:
+    """Mean D(s) over at most `limit` evenly spaced frames; None without a discriminator or frames."""
+    if networks.discriminator is None or not observations:
+        return None
+    count = len(next(iter(observations.values())))
+    if count == 0:
+        return None
+    index = _spaced(count, limit)
+    return float(score_frames(networks, {key: value[index] for key, value in observations.items()}).mean())
+
+
+def demo_frames(episodes: Sequence[Any], limit: int | None = None) -> dict[str, np.ndarray]:
+    """The observations of demonstration episodes concatenated (key -> (N, ...)); with `limit`, at most that
+    many evenly spaced frames, so an evaluator holds only what it scores."""
+    if not episodes:
+        return {}
+    frames = {key: np.concatenate([e.observations[key] for e in episodes]) for key in episodes[0].observations}
+    if limit is not None:
+        index = _spaced(len(next(iter(frames.values()))), limit)
+        frames = {key: value[index] for key, value in frames.items()}
+    return frames
+
+
+def run_episode(networks: ActingNetworks, env: gym.Env, seed: int, *, record: bool = False) -> EpisodeResult:
+    """One episode reset with `seed`: the deterministic policy (no noise, no early stopping) until truncation.
+
+    With `record`, keeps the first camera's images (raises ValueError when the env has no camera).
+    """
+    cameras = camera_keys(env.observation_space)
+    if record and not cameras:
+        raise ValueError("cannot record frames: the observation has no camera (features mode)")
+    observation, info = env.reset(seed=int(seed))
+    observations, rewards = [observation], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        action = np.clip(networks.act(observation), -1.0, 1.0).astype(np.float32)
+        observation, reward, terminated, truncated, info = env.step(action)
+        observations.append(observation)
+        rewards.append(float(reward))
+    scores: list[float] = []
+    if networks.discriminator is not None:
+        stacked = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+        scores = score_frames(networks, stacked).tolist()
+    frames = [o[cameras[0]] for o in observations] if record else None
+    return EpisodeResult(float(sum(rewards)), bool(info["success"]), len(rewards), rewards, scores, frames)
+
+
+def summarize(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Episodes, mean return, success rate with its standard error sqrt(p(1-p)/n), mean D(s) on the agent."""
+    successes = np.asarray([r.success for r in results], np.float64)
+    scores = [s for r in results for s in r.scores]
+    return {
+        "episodes": len(results),
+        "return": float(np.mean([r.return_ for r in results])) if results else math.nan,
+        "success": float(successes.mean()) if results else math.nan,
+        "success_stderr": float(successes.std() / math.sqrt(len(results))) if results else math.nan,
+        "d_agent": float(np.mean(scores)) if scores else None,
+    }
+
+
+def describe(row: dict[str, Any]) -> str:
+    """One log line for an evaluator row: step, success, return, D means."""
+    text = (
+        f"step {row['learner_step']} (version {row['param_version']}): success {row['eval_success']:.3f}"
+        f" ± {row['eval_success_stderr']:.3f} over {row['eval_episodes']} episodes, return {row['eval_return']:.1f}"
+    )
+    means = [(name, row.get(f"d_{key}")) for name, key in (("agent", "agent"), ("train demos", "train_demos"),
+                                                           ("holdout demos", "holdout_demos"))]  # fmt: skip
+    shown = ", ".join(f"{name} {value:.3f}" for name, value in means if value is not None)
+    return text + (f"; mean D(s): {shown}" if shown else "")
+
+
+class Evaluator:
+    """Evaluates published parameter bundles; `run` is the evaluator process's loop."""
+
+    def __init__(
+        self,
+        config: Config,
+        params: ParameterSource,
+        env: gym.Env,
+        train_demos: dict[str, np.ndarray] | None = None,
+        holdout_demos: dict[str, np.ndarray] | None = None,
+    ):
+        self.config, self.params, self.env = config, params, env
+        self.train_demos, self.holdout_demos = train_demos, holdout_demos
+        self.networks = ActingNetworks(config, env.observation_space, env.action_space)
+        self.seeds = [config.eval.seed + i for i in range(config.eval.episodes)]
+        self.handled_version = 0  # the newest bundle `run` has fetched and dealt with (evaluated or skipped)
+        self.evaluations = 0
+
+    def evaluate(self, bundle: ParamsBundle, should_stop: Callable[[], bool] | None = None) -> dict[str, Any] | None:
+        """The metrics row of `bundle`'s policy; None when `should_stop()` turned true between episodes."""
+        self.networks.load(bundle)
+        results = []
+        for seed in self.seeds:
+            if should_stop is not None and should_stop():
+                return None
+            results.append(run_episode(self.networks, self.env, seed))
+        summary = summarize(results)
+        limit = self.config.eval.demo_frames
+        self.evaluations += 1
+        return {
+            "time": time.time(),
+            "role": "evaluator",
+            "learner_step": int(bundle["learner_step"]),
+            "param_version": int(bundle["version"]),
+            "eval_episodes": summary["episodes"],
+            "eval_return": summary["return"],
+            "eval_success": summary["success"],
+            "eval_success_stderr": summary["success_stderr"],
+            "d_train_demos": mean_score(self.networks, self.train_demos, limit),
+            "d_holdout_demos": mean_score(self.networks, self.holdout_demos, limit),
+            "d_agent": summary["d_agent"],
+        }
+
+    def run(self, should_stop: Callable[[], bool], write: Callable[[dict[str, Any]], None], poll: float = 0.2) -> None:
+        """Evaluate the first published version, then the newest one each time learner_step reaches the next
+        multiple of `eval.period` (once, however many periods it jumped); return when `should_stop()`."""
+        period, due = self.config.eval.period, None  # due: the learner step of the next evaluation
+        while not should_stop():
+            bundle = self.params.fetch(newer_than=self.handled_version)
+            if bundle is None:
+                time.sleep(poll)
+                continue
+            step = int(bundle["learner_step"])
+            if due is None or step >= due:
+                row = self.evaluate(bundle, should_stop)
+                if row is None:
+                    return
+                write(row)
+                due = (step // period + 1) * period
+            self.handled_version = int(bundle["version"])
+
+
+def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: Any) -> None:
+    """Process entry point for the local backend: evaluate published parameters until `stop` (an Event) is set.
+
+    Ignores SIGINT (the launcher handles Ctrl-C and sets `stop`); logs to logs/evaluator.log and writes its
+    rows to metrics.jsonl.
+    """
+    from trail.metrics import MetricsWriter
+    from trail.params import SharedParameters
+    from trail.proclog import setup_process_logging
+    from trail.rundir import RunDir, RunDirError
+    from trail.tasks.demos import load_episodes
+    from trail.tasks.factory import env_from_config
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    torch.set_num_threads(1)
+    run = RunDir(run_dir)
+    logger = setup_process_logging(run.logs, "evaluator")
+    env = params = metrics = None
+    try:
+        train = holdout = None
+        if uses_discriminator(config):
+            try:
+                paths = run.demo_paths()
+            except RunDirError as error:
+                logger.warning("no mean D(s) on demonstrations: %s", error)
+            else:
+                limit = config.eval.demo_frames
+                train = demo_frames(load_episodes(paths.train), limit)
+                holdout = demo_frames(load_episodes(paths.holdout), limit) if paths.holdout else None
+        env = env_from_config(config.env, seed=config.eval.seed)
+        params = SharedParameters.connect(params_handle)
+        metrics = MetricsWriter(run.metrics_file)
+        evaluator = Evaluator(config, params, env, train, holdout)
+        logger.info(
+            "evaluating %d episodes (seeds from %d) every %d learner steps", config.eval.episodes,
+            config.eval.seed, config.eval.period,
+        )  # fmt: skip
+
+        def write(row: dict[str, Any]) -> None:
+            metrics.write(row)
+            logger.info("%s", describe(row))
+
+        evaluator.run(stop.is_set, write)
+        logger.info("stopped after %d evaluations", evaluator.evaluations)
+    except Exception:
+        logger.exception("evaluator failed")
+        raise
+    finally:
+        for resource in (env, params, metrics):
+            if resource is not None:
+                resource.close()

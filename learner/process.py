@@ -1,0 +1,139 @@
+"""The learner as a process of the local backend: demos in, checkpoints out, rows into metrics.jsonl.
+
+It resumes from a checkpoint (networks, optimisers, targets, RNGs, parameter version, replay contents and
+sampler state), trains until `launch.max_learner_steps` or until the launcher's stop event, and writes a
+final checkpoint once the actors have stopped writing, so the saved replay is exactly what was trained on.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import time
+from typing import Any
+
+import torch
+
+from trail.config import Config, config_to_yaml, constraint_set_size
+from trail.learner.checkpoint import REPLAY_FILE, load_checkpoint, resolve_checkpoint, save_checkpoint
+from trail.learner.learner import Learner
+from trail.learner.loop import LearnerLoop
+from trail.metrics import MetricsWriter
+from trail.replay.sampler import ReplayError
+
+_WAIT_NOTE_SECONDS = 30.0
+
+
+def learner_threads(config: Config) -> int:
+    """Torch threads for the learner: `learner.threads`, or the cores the actors and evaluator leave free
+    (oversubscribed cores slow every process down many times over, not just the learner)."""
+    if config.learner.threads is not None:
+        return config.learner.threads
+    others = config.launch.actors + (1 if config.eval.episodes > 0 else 0)
+    return max(1, (os.cpu_count() or 1) - others)
+
+
+def uses_random_tables(config: Config) -> bool:
+    return constraint_set_size(config) > 0 and config.replay.constraint_source == "random"
+
+
+class LearnerRun:
+    """Wires a `Learner` to the replay, the parameter source, checkpoints and metrics for one run."""
+
+    def __init__(self, config: Config, learner: Learner, replay: Any, params: Any, run: Any, log: logging.Logger):
+        self.config, self.learner, self.replay, self.params, self.run, self.log = (
+            config, learner, replay, params, run, log
+        )  # fmt: skip
+        self.loop = LearnerLoop(config, learner, replay, params)
+        self.writer = MetricsWriter(run.metrics_file)
+
+    def restore(self, checkpoint: str) -> None:
+        file = resolve_checkpoint(checkpoint)
+        state = load_checkpoint(file)
+        self.learner.load_state_dict(state["learner"])
+        if (file.parent / REPLAY_FILE).is_file():
+            from trail.replay.checkpoint import load_replay
+
+            load_replay(self.replay, file.parent / REPLAY_FILE)
+        self.log.info("resumed from %s at learner step %d, parameter version %d", file.parent, self.learner.steps,
+                      self.learner.param_version)  # fmt: skip
+
+    def checkpoint(self) -> None:
+        launch = self.config.launch
+        state = {"learner": self.learner.state_dict(), "config": config_to_yaml(self.config)}
+        replay = self.replay if launch.checkpoint_replay else None
+        start = time.monotonic()
+        path = save_checkpoint(self.run.checkpoints, state, replay, keep=launch.keep_checkpoints)
+        self.log.info("checkpoint %s (%.1f s)", path.name, time.monotonic() - start)
+
+    def train(self, should_stop: Any) -> bool:
+        """Steps until the step budget (True) or `should_stop()` (False)."""
+        launch = self.config.launch
+        if self.params.version() != self.learner.param_version or self.learner.param_version == 0:
+            self.loop.publish()
+        noted = time.monotonic()
+        while self.learner.steps < launch.max_learner_steps:
+            if should_stop():
+                return False
+            try:
+                row = self.loop.step(timeout=0.5)
+            except ReplayError as error:  # waiting for min_size or for the actors to keep the sample/insert ratio
+                if time.monotonic() - noted > _WAIT_NOTE_SECONDS:
+                    noted = time.monotonic()
+                    self.log.info("waiting for data at step %d: %s", self.learner.steps, error)
+                continue
+            step = self.learner.steps
+            if step == 1 or step % launch.learner_log_period == 0 or step == launch.max_learner_steps:
+                row["actor_steps"] = self.replay.tables["agent"].traffic()[0]
+                self.writer.write(row)
+            if step % launch.checkpoint_period == 0:
+                self.checkpoint()
+        return True
+
+
+def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], replay_handle: Any, params_handle: Any,
+                    resume_from: str | None, stop: Any, done: Any, actors_stopped: Any) -> None:  # fmt: skip
+    """Spawn entry point: sets `done` when the step budget is reached, checkpoints once `actors_stopped`."""
+    from trail.params import SharedParameters
+    from trail.proclog import setup_process_logging
+    from trail.replay.client import LocalReplay
+    from trail.rundir import RunDir
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the launcher's: it sets `stop`
+    torch.set_num_threads(learner_threads(config))
+    run = RunDir(run_dir)
+    log = setup_process_logging(run.logs, "learner")
+    replay = params = None
+    try:
+        demos = run.demo_paths()
+        replay = LocalReplay.connect(replay_handle, discount=config.learner.discount, seed=config.learner.seed)
+        count = replay.add_demonstrations_from([demos.train])
+        learner = Learner(config, *spaces)
+        params = SharedParameters.connect(params_handle)
+        job = LearnerRun(config, learner, replay, params, run, log)
+        log.info("%d demonstrations from %s; method %s on %s", count, demos.train, config.learner.method,
+                 learner.device)  # fmt: skip
+        if resume_from is not None:
+            job.restore(resume_from)
+        elif uses_random_tables(config):
+            from trail.actors.random_policy import fill_random_tables
+
+            frames = fill_random_tables(config, replay, demos.train, seed=config.learner.seed)
+            log.info("recorded %d random-policy frames for the constraining sets", frames)
+        finished = job.train(stop.is_set)
+        if finished:
+            done.set()
+            log.info("reached launch.max_learner_steps = %d", config.launch.max_learner_steps)
+        if not actors_stopped.wait(config.launch.stop_timeout):
+            log.warning("actors still running after %.0f s; checkpointing anyway", config.launch.stop_timeout)
+        job.checkpoint()
+        job.writer.close()
+    except Exception:
+        log.exception("learner failed")
+        raise
+    finally:
+        if replay is not None:
+            replay.close()
+        if params is not None:
+            params.close()

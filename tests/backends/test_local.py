@@ -1,0 +1,122 @@
+"""`trail-launch` on the local backend, end to end with configs/ci.yaml: actors, learner, evaluator, an actor
+killed and restarted, checkpoints, resume, Ctrl-C, and nothing left in /dev/shm."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from trail.cli.launch import main as launch_main
+from trail.config import load_config
+from trail.learner.checkpoint import list_checkpoints, load_checkpoint
+from trail.learner.learner import Learner
+from trail.metrics import read_metrics
+from trail.tasks.factory import env_from_config
+
+ROOT = Path(__file__).resolve().parents[2]
+CI = str(ROOT / "configs" / "ci.yaml")
+
+
+def _launch(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "trail.cli.launch", *args],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+
+
+def _wait_for(condition, process: subprocess.Popen, what: str, timeout: float = 240.0) -> None:
+    """Progress-bounded wait: fails if the run exits first, or after a generous `timeout`."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert process.poll() is None, f"the run exited (code {process.returncode}) before {what}"
+        assert time.monotonic() < deadline, f"no {what} within {timeout:.0f} s"
+        time.sleep(0.2)
+
+
+def _shm() -> set[str]:
+    return set(os.listdir("/dev/shm"))
+
+
+def test_a_non_empty_run_dir_is_refused_and_left_alone(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("keep me")
+    assert launch_main(["--config", CI, "--run-dir", str(tmp_path)]) == 2
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and str(tmp_path) in error and "--resume" in error and "--force" in error
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    assert (tmp_path / "notes.txt").read_text() == "keep me"
+
+
+def test_conflicting_resume_flags_are_usage_errors(tmp_path, capsys):
+    assert launch_main(["--resume", str(tmp_path), "--force"]) == 2
+    assert launch_main(["--resume", str(tmp_path)]) == 2  # no run there to resume
+    assert launch_main(["--config", CI, "--resume", str(tmp_path)]) == 2
+    assert all(line.startswith("trail-launch: error: ") for line in capsys.readouterr().err.splitlines())
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp_path):
+    run, before = tmp_path / "run", _shm()
+    metrics = run / "metrics.jsonl"
+    process = _launch("--config", CI, "--actors", "2", "--run-dir", str(run))
+    try:
+        _wait_for(lambda: read_metrics(metrics, "actor"), process, "actor rows")
+        killed = json.loads((run / "processes.json").read_text())["actor-0"]
+        os.kill(killed, signal.SIGKILL)
+        output, _ = process.communicate(timeout=300)
+    finally:
+        process.kill()
+    assert process.returncode == 0, output
+    assert (
+        "actor-0 was killed by SIGKILL; restarting it" in output and "reached launch.max_learner_steps = 60" in output
+    )
+    pids = json.loads((run / "processes.json").read_text())
+    assert set(pids) == {"learner", "actor-0", "actor-1", "evaluator"} and pids["actor-0"] != killed
+
+    rows = read_metrics(metrics)
+    actors = [r for r in rows if r["role"] == "actor"]
+    learner = [r for r in rows if r["role"] == "learner"]
+    assert {r["actor_id"] for r in actors if r["actor_steps"] > 0} == {0, 1}
+    assert all(r["param_version"] > 0 for r in actors) and max(r["param_version"] for r in actors) > 1
+    assert learner[-1]["learner_step"] == 60 and learner[-1]["param_version"] > 1
+    assert all(isinstance(r["learner_step"], int) and isinstance(r["time"], float) for r in learner)
+    assert any(r["role"] == "evaluator" and 0.0 <= r["eval_success"] <= 1.0 for r in rows)
+    assert [p.name for p in list_checkpoints(run / "checkpoints")] == [f"step-{s:09d}" for s in (20, 40, 60)]
+    for name in ("learner", "actor-0", "actor-1", "evaluator"):
+        lines = (run / "logs" / f"{name}.log").read_text().splitlines()
+        assert lines and all(line.startswith(f"{name} ") for line in lines), name
+
+    # The trained policy differs from the one the learner starts from (same seed, same init).
+    config = load_config(run / "config.yaml")
+    env = env_from_config(config.env)
+    start = Learner(config, env.observation_space, env.action_space).networks.state_dict()
+    env.close()
+    end = load_checkpoint(run)["learner"]["networks"]
+    policy = [k for k in start if k.startswith("policy.")]
+    assert policy and any(not torch.equal(start[k], end[k]) for k in policy)
+
+    # Resume for more steps, Ctrl-C it once it has made progress: it stops cleanly with a final checkpoint.
+    process = _launch("--resume", str(run), "--set", "launch.max_learner_steps=1000")
+    try:
+        _wait_for(lambda: read_metrics(metrics, "learner")[-1]["learner_step"] >= 70, process, "steps after resume")
+        process.send_signal(signal.SIGINT)
+        stopped = time.monotonic()
+        output, _ = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 0, output
+    assert time.monotonic() - stopped < 60  # 10 s per process class; generous on a loaded machine
+    assert "SIGINT received" in output and "resuming" in output
+    resumed = read_metrics(metrics, "learner")[len(learner) :]
+    assert resumed[0]["learner_step"] == 65 and resumed[0]["param_version"] > learner[-1]["param_version"]
+    previous = max(r["critic_loss"] for r in learner[-4:])
+    assert resumed[0]["critic_loss"] < 5 * previous + 0.5  # continues from the trained critic, no jump
+    final = list_checkpoints(run / "checkpoints")[-1]
+    assert int(final.name.removeprefix("step-")) >= 70
+    assert _shm() - before == set()  # replay and parameter segments, semaphores: all unlinked

@@ -1,0 +1,1 @@
+"""Backends that run a TRAIL job: `local` (processes + shared memory on one machine)."""

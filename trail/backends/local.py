@@ -1,0 +1,248 @@
+"""The local backend: actors, learner and evaluator as processes on one machine, meeting in shared memory.
+
+The launcher owns the shared replay and parameter segments (and unlinks them however the run ends),
+starts the processes, restarts an actor or the evaluator that dies, stops everything when the learner
+dies, the step or time budget is spent, or on Ctrl-C / SIGTERM (a second Ctrl-C exits at once).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import multiprocessing
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trail.config import Config
+from trail.metrics import MetricsFollower
+from trail.rundir import RunDir
+from trail.status import RunStatus, StatusDisplay
+
+log = logging.getLogger("trail.launch")
+_POLL_SECONDS = 0.2
+EPISODES_PER_START = 1 << 20  # episode ids an actor may use per start before the next start's range
+
+
+def process_seed(base: int, role: int, start: int) -> int:
+    """An independent seed stream per (run seed, actor id, start count)."""
+    return int(np.random.SeedSequence([base, role, start]).generate_state(1)[0])
+
+
+def _exit_reason(code: int | None) -> str:
+    if code is None:
+        return "is still running"
+    if code < 0:
+        try:
+            return f"was killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"was killed by signal {-code}"
+    return f"exited with code {code}"
+
+
+@dataclasses.dataclass
+class _Child:
+    name: str
+    process: Any
+    started: float
+
+
+class LocalLauncher:
+    """One run of the local backend; `run()` returns the process exit code (0: ended by budget or signal)."""
+
+    def __init__(self, config: Config, run: RunDir, display: StatusDisplay | None = None,
+                 resume_from: Path | None = None):  # fmt: skip
+        self.config, self.run, self.resume_from = config, run, resume_from
+        self.context = multiprocessing.get_context("spawn")
+        self.stop, self.done, self.actors_stopped = (self.context.Event() for _ in range(3))
+        self.children: dict[str, _Child] = {}
+        self.state = run.read_state()
+        self.starts: dict[str, int] = dict(self.state.get("starts", {}))
+        self.interrupts = 0
+        self.reason = ""
+        self.display = display
+        self.replay: Any = None
+        self.params: Any = None
+
+    # ---- processes --------------------------------------------------------------------------------------
+    def _start(self, name: str, target: Any, args: tuple) -> None:
+        process = self.context.Process(target=target, args=args, name=name, daemon=False)
+        process.start()
+        self.children[name] = _Child(name, process, time.monotonic())
+        self.starts[name] = self.starts.get(name, 0) + 1
+        self.run.write_processes({n: c.process.pid for n, c in self.children.items()})
+        self.state["starts"] = self.starts
+        self.run.write_state(self.state)
+
+    def _start_actor(self, actor_id: int) -> None:
+        from trail.actors.actor import actor_process
+
+        name = f"actor-{actor_id}"
+        start = self.starts.get(name, 0)
+        seed = process_seed(self.config.launch.seed, actor_id, start)
+        args = (self.config, actor_id, self.replay.handle, self.params.handle, None, seed, None, self.stop,
+                str(self.run.path), start * EPISODES_PER_START)  # fmt: skip
+        self._start(name, actor_process, args)
+
+    def _start_evaluator(self) -> None:
+        from trail.actors.evaluator import evaluator_process
+
+        self._start("evaluator", evaluator_process, (self.config, str(self.run.path), self.params.handle, self.stop))
+
+    def _start_learner(self, spaces: tuple[Any, Any]) -> None:
+        from trail.learner.process import learner_process
+
+        resume = None if self.resume_from is None else str(self.resume_from)
+        args = (self.config, str(self.run.path), spaces, self.replay.handle, self.params.handle, resume, self.stop,
+                self.done, self.actors_stopped)  # fmt: skip
+        self._start("learner", learner_process, args)
+
+    # ---- the run ----------------------------------------------------------------------------------------
+    def _say(self, message: str) -> None:
+        log.info(message)
+        if self.display is not None:
+            self.display.say(message)
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.interrupts += 1
+        if self.interrupts == 1:
+            self.reason = f"{signal.Signals(signum).name} received"
+            self.stop.set()
+            if self.display is not None:
+                self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")
+            return
+        self._kill_all()
+        self._release()
+        os._exit(130)
+
+    def _kill_all(self) -> None:
+        for child in self.children.values():
+            if child.process.is_alive():
+                child.process.kill()
+
+    def _release(self) -> None:
+        for resource in (self.replay, self.params):
+            if resource is not None:
+                resource.close()
+
+    def run_job(self) -> int:
+        from trail.actors.actor import ActingNetworks
+        from trail.learner.process import uses_random_tables
+        from trail.params import SharedParameters
+        from trail.replay.client import LocalReplay
+        from trail.tasks.factory import env_from_config
+
+        cfg = self.config
+        # Children inherit this: OpenMP threads that spin while waiting take the cores the other processes
+        # need (measured: the learner 3-5x slower beside polling actors without it).
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+        env = env_from_config(cfg.env, seed=cfg.launch.seed)
+        spaces = (env.observation_space, env.action_space)
+        env.close()
+        random_capacity = cfg.replay.random_episodes * (cfg.env.episode_length + 1) if uses_random_tables(cfg) else 0
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            self.replay = LocalReplay.create(
+                cfg.replay, *spaces, random_capacity=random_capacity, discount=cfg.learner.discount,
+                seed=cfg.learner.seed, rate_limit_batch=cfg.learner.batch_size, rate_limit_chunk=cfg.actor.chunk_size,
+            )  # fmt: skip
+            self.params = SharedParameters.create(ActingNetworks(cfg, *spaces).bundle())
+            return self._supervise(spaces)
+        finally:
+            self._kill_all()
+            self._release()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def _supervise(self, spaces: tuple[Any, Any]) -> int:
+        cfg = self.config
+        start_step = self._resumed_step()
+        status = RunStatus(cfg.launch.max_learner_steps, cfg.launch.max_wall_seconds, start_step)
+        follower = MetricsFollower(self.run.metrics_file)
+        follower.new_rows()  # a resumed run's old rows are history, not this run's progress
+        self._start_learner(spaces)
+        for actor_id in range(cfg.launch.actors):
+            self._start_actor(actor_id)
+        if cfg.eval.episodes > 0:
+            self._start_evaluator()
+        deadline = time.monotonic() + cfg.launch.max_wall_seconds
+        code = 0
+        while not self.stop.is_set():
+            time.sleep(_POLL_SECONDS)
+            status.update(follower.new_rows())
+            if self.display is not None:
+                self.display.refresh(status)
+            learner = self.children["learner"].process
+            if self.done.is_set():
+                self.reason = f"reached launch.max_learner_steps = {cfg.launch.max_learner_steps}"
+            elif not learner.is_alive():
+                self.reason = f"the learner {_exit_reason(learner.exitcode)} (see {self.run.logs / 'learner.log'})"
+                code = 1
+            elif (
+                cfg.launch.target_success is not None and (status.best_eval_success or 0.0) >= cfg.launch.target_success
+            ):
+                self.reason = f"an evaluation reached launch.target_success = {cfg.launch.target_success:g}"
+            elif time.monotonic() > deadline:
+                self.reason = f"reached launch.max_wall_seconds = {cfg.launch.max_wall_seconds:g}"
+            else:
+                self._restart_dead()
+                continue
+            self.stop.set()
+        self._say(f"stopping: {self.reason}")
+        code = self._shutdown(code)
+        status.update(follower.new_rows())
+        if self.display is not None:
+            self.display.close(status)
+        return code
+
+    def _restart_dead(self) -> None:
+        for name, child in list(self.children.items()):
+            if name == "learner" or child.process.is_alive():
+                continue
+            reason = _exit_reason(child.process.exitcode)
+            child.process.join()
+            self._say(f"{name} {reason}; restarting it (start {self.starts.get(name, 0) + 1}, see logs/{name}.log)")
+            if name == "evaluator":
+                self._start_evaluator()
+            else:
+                self._start_actor(int(name.split("-")[1]))
+
+    def _shutdown(self, code: int) -> int:
+        """Actors and evaluator first (so the learner's final checkpoint sees a still replay), then the learner."""
+        timeout = self.config.launch.stop_timeout
+        others = [c for n, c in self.children.items() if n != "learner"]
+        deadline = time.monotonic() + timeout
+        for child in others:
+            child.process.join(max(0.0, deadline - time.monotonic()))
+        for child in others:
+            if child.process.is_alive():
+                self._say(f"{child.name} did not stop within {timeout:g} s; killing it")
+                child.process.kill()
+                child.process.join()
+        self.actors_stopped.set()
+        learner = self.children["learner"].process
+        learner.join(timeout)
+        if learner.is_alive():
+            self._say(f"the learner did not finish its final checkpoint within {timeout:g} s; killing it")
+            learner.kill()
+            learner.join()
+            return 1
+        if code == 0 and learner.exitcode != 0:
+            self._say(f"the learner {_exit_reason(learner.exitcode)} (see {self.run.logs / 'learner.log'})")
+            return 1
+        return code
+
+    def _resumed_step(self) -> int:
+        if self.resume_from is None:
+            return 0
+        return int(Path(self.resume_from).name.removeprefix("step-") or 0)
+
+
+def run_local(config: Config, run: RunDir, *, resume_from: Path | None = None, display: StatusDisplay | None = None,
+              ) -> int:  # fmt: skip
+    """Run a prepared run dir (config and demos in place) on this machine; returns the exit code."""
+    return LocalLauncher(config, run, display, resume_from).run_job()

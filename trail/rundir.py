@@ -1,0 +1,136 @@
+"""A run directory's layout and the files the launcher owns in it; demonstrations the run trains from.
+
+``config.yaml`` (the resolved config), ``metrics.jsonl``, ``processes.json`` (name -> pid), ``run.json``
+(the demo datasets, process start counts), ``checkpoints/``, ``logs/`` and, when the run records its own
+demonstrations, ``demos/`` (Minari datasets).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from trail.config import Config, config_to_yaml, load_config
+
+_OWNED = ("config.yaml", "metrics.jsonl", "processes.json", "run.json", "checkpoints", "logs")
+
+
+class RunDirError(ValueError):
+    """A run directory that cannot be used as asked; the message is one line."""
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    temporary.write_text(text)
+    os.replace(temporary, path)
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoPaths:
+    """Dataset directories of the training demonstrations and (optionally) the held-out ones."""
+
+    train: str
+    holdout: str | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class RunDir:
+    path: Path
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "path", Path(self.path))
+
+    config_file = property(lambda self: self.path / "config.yaml")
+    metrics_file = property(lambda self: self.path / "metrics.jsonl")
+    processes_file = property(lambda self: self.path / "processes.json")
+    state_file = property(lambda self: self.path / "run.json")
+    checkpoints = property(lambda self: self.path / "checkpoints")
+    logs = property(lambda self: self.path / "logs")
+    demos = property(lambda self: self.path / "demos")
+
+    def prepare(self, *, resume: bool = False, force: bool = False) -> None:
+        """Check the directory fits a new run (empty, or `force`) or a resumed one; then create the layout."""
+        if resume:
+            if not self.config_file.is_file():
+                raise RunDirError(f"cannot resume {self.path}: it holds no config.yaml of a run")
+        elif self.path.exists() and any(self.path.iterdir()):
+            if not force:
+                raise RunDirError(
+                    f"run directory {self.path} is not empty: expected an empty or new directory "
+                    "(--resume continues the run in it, --force starts over)"
+                )
+            for name in _OWNED:  # the previous run's files go; recorded demos (and anything else) stay
+                target = self.path / name
+                if target.is_dir():
+                    shutil.rmtree(target)
+                elif target.exists():
+                    target.unlink()
+        for directory in (self.path, self.checkpoints, self.logs):
+            directory.mkdir(parents=True, exist_ok=True)
+
+    def write_config(self, config: Config) -> None:
+        _write_atomic(self.config_file, config_to_yaml(config))
+
+    def read_config(self, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+        if not self.config_file.is_file():
+            raise RunDirError(f"{self.path} is not a run directory: it has no config.yaml")
+        return load_config(self.config_file, overrides)
+
+    def write_processes(self, pids: dict[str, int]) -> None:
+        _write_atomic(self.processes_file, json.dumps(pids, indent=1) + "\n")
+
+    def read_state(self) -> dict[str, Any]:
+        return json.loads(self.state_file.read_text()) if self.state_file.is_file() else {}
+
+    def write_state(self, state: dict[str, Any]) -> None:
+        _write_atomic(self.state_file, json.dumps(state, indent=1) + "\n")
+
+    def demo_paths(self) -> DemoPaths:
+        demos = self.read_state().get("demos")
+        if not demos:
+            raise RunDirError(f"run directory {self.path} has no demonstrations recorded in run.json")
+        return DemoPaths(demos["train"], demos.get("holdout"))
+
+
+def demo_variant(config: Config) -> dict[str, Any]:
+    """The env options demonstrations must be recorded with to match what the actors observe."""
+    env = config.env
+    return {
+        "observation": env.observation,
+        "image_size": env.image_size,
+        "episode_length": env.episode_length,
+        **env.variant,
+    }
+
+
+def ensure_demos(config: Config, run_dir: RunDir, *, workers: int = 1, say: Callable[[str], None] = print) -> DemoPaths:
+    """The run's demo datasets: `replay.demos` if set, else recorded (once) into ``run_dir/demos``."""
+    from trail.tasks import demos
+
+    cfg = config.replay
+    if cfg.demos is not None:
+        train = str(demos.dataset_dir(cfg.demos))  # raises DemoError naming a missing dataset
+        holdout = str(demos.dataset_dir(cfg.holdout_demos)) if cfg.holdout_demos else None
+        return DemoPaths(train, holdout)
+    variant = demo_variant(config)
+    train_id, holdout_id = demos.dataset_ids(config.env.task, variant)
+    wanted = [(train_id, cfg.demo_episodes, 0)]
+    if cfg.holdout_episodes:
+        wanted.append((holdout_id, cfg.holdout_episodes, demos.HOLDOUT_SEED_OFFSET))
+    paths = []
+    for dataset_id, count, seed in wanted:
+        path = run_dir.demos / dataset_id
+        if not (path / "data" / "metadata.json").is_file():
+            say(f"recording {count} scripted-expert demonstrations of {config.env.task} into {path}")
+            recording = demos.record(config.env.task, count, seed=seed, workers=workers, variant=variant)
+            demos.write_dataset(
+                dataset_id, recording.episodes, run_dir.demos, task=config.env.task, variant=variant,
+                metadata={"trail_first_seed": seed, "trail_attempts": recording.attempts},
+            )  # fmt: skip
+        paths.append(str(path))
+    return DemoPaths(paths[0], paths[1] if len(paths) > 1 else None)
