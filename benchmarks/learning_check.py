@@ -31,10 +31,17 @@ def run_check(method: str, run_dir: Path, overrides: list[str] = ()) -> list[dic
     return evaluations
 
 
-def table(method: str, rows: list[dict]) -> str:
-    lines = [f"| {method} wall s | learner step | eval success ± s.e. | return |", "|---|---|---|---|"]
+def table(method: str, rows: list[dict], every: float = 0.0) -> str:
+    """The curve as markdown; with `every` (seconds) one row per interval, plus the first and the best."""
+    best = max(rows, key=lambda r: r["eval_success"]) if rows else None
+    kept, last = [], -float("inf")
+    for row in rows:
+        if row["wall"] - last >= every or row is best or row is rows[-1]:
+            kept.append(row)
+            last = row["wall"]
+    lines = [f"| {method}: wall s | learner step | eval success ± s.e. | return |", "|---|---|---|---|"]
     lines += [f"| {r['wall']:.0f} | {r['learner_step']} | {r['eval_success']:.2f} ± {r['eval_success_stderr']:.2f} | "
-              f"{r['eval_return']:.1f} |" for r in rows]  # fmt: skip
+              f"{r['eval_return']:.1f} |" for r in kept]  # fmt: skip
     return "\n".join(lines)
 
 
@@ -49,7 +56,7 @@ def main() -> None:
         for method in args.methods:
             rows = run_check(method, root / method, args.overrides)
             best = max((r for r in rows), key=lambda r: r["eval_success"])
-            print(table(method, rows))
+            print(table(method, rows, every=120.0))
             print(f"\n{method}: best success {best['eval_success']:.2f} at {best['wall']:.0f} s, "
                   f"step {best['learner_step']}\n", flush=True)  # fmt: skip
 

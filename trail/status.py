@@ -52,9 +52,9 @@ class RunStatus:
         elapsed = time.monotonic() - self.started
         updates = (self.learner_step - self.start_step) / max(elapsed, 1e-9)
         env_rate = 0.0
-        if self._first_env is not None:
+        if self._first_env is not None and time.monotonic() - self._first_env[0] >= 1.0:
             since, steps = self._first_env
-            env_rate = (self.env_steps - steps) / max(time.monotonic() - since, 1e-9)
+            env_rate = (self.env_steps - steps) / (time.monotonic() - since)
         versions = [int(r.get("param_version", 0)) for r in self._actors.values()]
         lag = self.param_version - min(versions) if versions and self.param_version else 0
         success = "-" if self.eval_success is None else f"{self.eval_success:.2f}"

@@ -44,6 +44,14 @@ def _shm() -> set[str]:
     return set(os.listdir("/dev/shm"))
 
 
+def _left_in_shm(before: set[str], grace: float = 10.0) -> set[str]:
+    """Entries the run added to /dev/shm; after a hard exit the resource tracker unlinks semaphores shortly."""
+    deadline = time.monotonic() + grace
+    while _shm() - before and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return _shm() - before
+
+
 def test_a_non_empty_run_dir_is_refused_and_left_alone(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("keep me")
     assert launch_main(["--config", CI, "--run-dir", str(tmp_path)]) == 2
@@ -119,4 +127,42 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
     assert resumed[0]["critic_loss"] < 5 * previous + 0.5  # continues from the trained critic, no jump
     final = list_checkpoints(run / "checkpoints")[-1]
     assert int(final.name.removeprefix("step-")) >= 70
-    assert _shm() - before == set()  # replay and parameter segments, semaphores: all unlinked
+    assert _left_in_shm(before) == set()  # replay and parameter segments, semaphores: all unlinked
+
+
+def test_a_dead_learner_stops_the_run_and_says_why(tmp_path):
+    run, before = tmp_path / "run", _shm()
+    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
+    try:
+        _wait_for(lambda: read_metrics(run / "metrics.jsonl", "learner"), process, "learner rows")
+        os.kill(json.loads((run / "processes.json").read_text())["learner"], signal.SIGKILL)
+        output, _ = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 1 and "the learner was killed by SIGKILL" in output and "learner.log" in output
+    assert _left_in_shm(before) == set()
+
+
+def test_a_second_ctrl_c_exits_at_once_and_still_unlinks_shared_memory(tmp_path):
+    run, before = tmp_path / "run", _shm()
+    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
+    try:
+        _wait_for(lambda: read_metrics(run / "metrics.jsonl", "actor"), process, "actor rows")
+        process.send_signal(signal.SIGINT)
+        time.sleep(0.5)
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=30)
+    finally:
+        process.kill()
+    assert process.returncode == 130, output
+    pids = json.loads((run / "processes.json").read_text()).values()
+    time.sleep(0.5)
+    assert not [pid for pid in pids if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]
+    assert _left_in_shm(before) == set()
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2]
+    except OSError:
+        return "Z"
