@@ -21,6 +21,9 @@ from trail.tasks.definitions import PropView, TaskDef
 from trail.tasks.workspace import Workspace
 
 TASK_STATE = "task_state"  # features mode: position + quaternion of every prop, in `props` order
+# features mode: each prop's position relative to the pinch site (the vector a reaching policy needs, which
+# an MLP otherwise has to learn as a difference of two absolute inputs)
+PROP_OFFSETS = "prop_offsets"
 OBSERVATIONS = ("pixels", "features")
 APPEARANCES = (None, "expert", "agent")
 MAX_DISTRACTORS = len(props_lib.DISTRACTOR_COLOURS)
@@ -105,6 +108,7 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         }
         if observation == "features":  # low-dimensional mode: proprio + every prop's pose, no camera
             proprio[TASK_STATE] = gym.spaces.Box(-np.inf, np.inf, (7 * len(self.props),), np.float32)
+            proprio[PROP_OFFSETS] = gym.spaces.Box(-np.inf, np.inf, (3 * len(self.props),), np.float32)
         self.observation_space = gym.spaces.Dict({**pixels, **proprio})
         self.action_space = gym.spaces.Box(-1.0, 1.0, (workspace.action_dim,), np.float32)
         if seed is not None:
@@ -237,4 +241,5 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             obs[TASK_STATE] = (
                 np.concatenate([self.data.xpos[bodies], self.data.xquat[bodies]], 1).ravel().astype(np.float32)
             )
+            obs[PROP_OFFSETS] = (self.data.xpos[bodies] - obs["pinch_site_pos"]).ravel().astype(np.float32)
         return obs

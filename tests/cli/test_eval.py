@@ -119,7 +119,7 @@ def test_skips_holdout_seeds_with_a_note_when_run_json_is_missing(features_run, 
 
 def test_refuses_a_task_observed_differently(features_run, capsys):
     code = main(["--run-dir", str(features_run.path), "--task", "jaco/lift_distracted"])
-    one_line_error(capsys, code, "task_state is (21,)", "(7,)")
+    one_line_error(capsys, code, "prop_offsets is (9,)", "(3,)")
     code = main(["--run-dir", str(features_run.path), "--task", "jaco/nope"])
     one_line_error(capsys, code, "unknown task 'jaco/nope'")
 

@@ -81,10 +81,12 @@ def test_features_mode_is_proprio_plus_prop_poses_without_a_camera():
     env = make("jaco/stack", observation="features", distractors=1)
     obs, _ = env.reset(seed=2)
     pixels = make("jaco/stack", distractors=1).reset(seed=2)[0]
-    assert set(obs) == (set(TABLE_1A) - {"pixels_front"}) | {"task_state"}
+    assert set(obs) == (set(TABLE_1A) - {"pixels_front"}) | {"task_state", "prop_offsets"}
     poses = env.unwrapped.initial_poses
     expected = np.concatenate([poses[name] for name in env.unwrapped.props])
     np.testing.assert_allclose(obs["task_state"], expected, atol=1e-6)
+    positions = np.stack([poses[name][:3] for name in env.unwrapped.props])
+    np.testing.assert_allclose(obs["prop_offsets"], (positions - obs["pinch_site_pos"]).ravel(), atol=1e-6)
     for key in TABLE_1A.keys() - {"pixels_front"}:
         np.testing.assert_array_equal(obs[key], pixels[key])  # same physics, only the camera is gone
     moved, *_ = env.step(np.ones(9, np.float32))
