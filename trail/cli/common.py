@@ -12,3 +12,9 @@ class UsageError(Exception):
 class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         raise UsageError(message)
+
+
+def add_set_argument(parser: argparse.ArgumentParser, dest: str, help: str) -> None:
+    """The repeatable ``--set KEY=VALUE`` option every command has, collected into ``dest``."""
+    text = f"{help} (repeatable)"
+    parser.add_argument("--set", dest=dest, action="append", default=[], metavar="KEY=VALUE", help=text)

@@ -12,7 +12,7 @@ from typing import Any
 
 import yaml
 
-from trail.cli.common import Parser, UsageError
+from trail.cli.common import Parser, UsageError, add_set_argument
 
 PROG = "trail-demos"
 Track = Callable[[str, int], Callable[[int, int], None]]  # (label, episodes wanted) -> progress callback
@@ -35,14 +35,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=int, default=1, metavar="N", help="recording processes (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="first train seed; holdout seeds start 1,000,000 later")
     parser.add_argument("--force", action="store_true", help="replace datasets that already exist")
-    parser.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="task variant option, e.g. --set distractors=2 --set appearance=expert (repeatable)",
-    )
+    add_set_argument(parser, "sets", "task variant option, e.g. --set distractors=2 --set appearance=expert")
     parser.add_argument("--preview", metavar="PNG", help="only render the task's first and success frames to PNG")
     return parser
 

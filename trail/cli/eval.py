@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from trail.config import Config
     from trail.rundir import RunDir
 
-from trail.cli.common import Parser, UsageError
+from trail.cli.common import Parser, UsageError, add_set_argument
 
 PROG = "trail-eval"
 FRESH_SEED_OFFSET = 500_000  # fresh seeds start at eval.seed + this, away from the evaluator's own seeds
@@ -37,14 +37,7 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, metavar="S", help="first fresh seed (default eval.seed + 500000)")
     parser.add_argument("--video", metavar="MP4", help="write the first fresh episode(s) with D(s) to this new file")
     parser.add_argument("--video-episodes", type=int, default=1, metavar="N", help="episodes in the video (default 1)")
-    parser.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a value of the run's config, e.g. --set env.episode_length=100 (repeatable)",
-    )
+    add_set_argument(parser, "sets", "override a value of the run's config, e.g. --set env.episode_length=100")
     return parser
 
 

@@ -8,7 +8,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from trail.cli.common import Parser, UsageError
+from trail.cli.common import Parser, UsageError, add_set_argument
 from trail.config import ConfigError, config_to_yaml, load_config
 
 PROG = "trail-launch"
@@ -22,14 +22,7 @@ def parser() -> argparse.ArgumentParser:
         "from pixels, 2 actors, 10 minutes, demonstrations recorded by the scripted expert.",
     )
     parser.add_argument("--config", metavar="FILE", help="YAML config (sections env, replay, learner, ...)")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override one config value, e.g. --set learner.batch_size=64 (repeatable)",
-    )
+    add_set_argument(parser, "overrides", "override one config value, e.g. --set learner.batch_size=64")
     parser.add_argument("--actors", type=int, metavar="N", help="number of actor processes (launch.actors)")
     parser.add_argument("--run-dir", metavar="DIR", help="where the run writes (default: runs/<date>-<time>)")
     parser.add_argument(
