@@ -25,13 +25,18 @@ class CheckpointError(RuntimeError):
     """A checkpoint that is missing, truncated or not plain tensors and data; the message is one line."""
 
 
+def checkpoint_step(path: str | Path) -> int:
+    """The learner step a checkpoint directory (``step-<n>``) was written at."""
+    return int(Path(path).name[len(_PREFIX) :])
+
+
 def list_checkpoints(directory: str | Path) -> list[Path]:
     """Complete checkpoints under `directory` (a run's ``checkpoints/``), oldest first."""
     directory = Path(directory)
     if not directory.is_dir():
         return []
     found = [p for p in directory.iterdir() if p.name.startswith(_PREFIX) and (p / LEARNER_FILE).is_file()]
-    return sorted(found, key=lambda p: int(p.name[len(_PREFIX) :]))
+    return sorted(found, key=checkpoint_step)
 
 
 def latest_checkpoint(directory: str | Path) -> Path | None:

@@ -237,9 +237,9 @@ class LocalLauncher:
         return code
 
     def _resumed_step(self) -> int:
-        if self.resume_from is None:
-            return 0
-        return int(Path(self.resume_from).name.removeprefix("step-") or 0)
+        from trail.learner.checkpoint import checkpoint_step
+
+        return 0 if self.resume_from is None else checkpoint_step(self.resume_from)
 
 
 def run_local(config: Config, run: RunDir, *, resume_from: Path | None = None, display: StatusDisplay | None = None,
