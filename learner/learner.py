@@ -64,6 +64,8 @@ class Learner:
     def step(self, batch: Batch) -> StepResult:
         """One update on ``batch``: discriminator, reward, critic, policy, and the periodic target copy."""
         batch = batch.to(self.device, non_blocking=True)
+        if self.steps == 0 and self.config.learner.standardize_features:
+            self._fit_features(batch)
         metrics: dict[str, Tensor] = {}
         priorities: Tensor | None = None
         if self.discriminator is not None:
@@ -82,6 +84,14 @@ class Learner:
         values = torch.stack([value.float() for value in metrics.values()]).tolist()
         scalars = dict(zip(metrics, values, strict=True)) | {"learner_step": float(self.steps)}
         return StepResult(scalars, None if priorities is None else priorities.cpu().numpy())
+
+    def _fit_features(self, batch: Batch) -> None:
+        """Fix every encoder's feature standardisation from the first batch (agent and demo rows alike)."""
+        encoders = [self.networks.encoder, self.target.encoder]
+        if self.discriminator is not None:
+            encoders.append(self.discriminator.encoder)
+        for encoder in encoders:
+            encoder.fit_features(batch.observation)
 
     def _update_discriminator(self, batch: Batch) -> dict[str, Tensor]:
         assert self.discriminator is not None

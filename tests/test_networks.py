@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 from torch import nn
@@ -72,3 +74,25 @@ def test_features_mode_needs_no_camera():
     assert nets.encoder.output_dim == 8
     assert nets.act(obs).shape == (5, 2)
     assert Discriminator(space)(obs).shape == (5,)  # D falls back to the features without cameras
+
+
+def test_discriminator_feature_keys_pick_what_it_sees():
+    space = gym.spaces.Dict(
+        {key: gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32) for key, dim in (("pos", 3), ("vel", 4))}
+    )
+    d = Discriminator(space, feature_keys=["pos"])
+    assert d.encoder.proprio_keys == ["pos"] and d.encoder.output_dim == 3
+    obs = {"pos": torch.zeros(2, 3), "vel": torch.randn(2, 4)}
+    # Velocities are not an input, so changing them cannot change the score.
+    torch.testing.assert_close(d(obs), d({**obs, "vel": torch.randn(2, 4) * 100}))
+    with pytest.raises(ValueError, match="'force' is not in the observation"):
+        Discriminator(space, feature_keys=["force"])
+
+
+def test_standardised_features_are_clipped():
+    space, _ = features_spaces(dim=2, action_dim=1)
+    nets = ActorCritic(space, 1)
+    nets.encoder.fit_features({"features": torch.tensor([[0.0, 1.0], [2.0, 1.0]])})
+    torch.testing.assert_close(nets.encoder.feature_std, torch.tensor([1.0, 1e-2]))
+    out = nets.encoder({"features": torch.tensor([[3.0, 5.0]])})
+    torch.testing.assert_close(out, torch.tensor([[2.0, 10.0]]))  # (5 - 1) / 0.01 clipped to 10

@@ -60,6 +60,9 @@ class DiscriminatorConfig(_Section):
     input_size: int = Field(default=48, ge=8, le=512)
     # Whether D also sees proprioception; the paper's discriminator sees pixels only.
     use_proprio: bool = False
+    # The non-camera keys D sees when it sees features (features mode, or use_proprio); null = all of them.
+    # Leaving out velocities and forces keeps D from telling agent from expert by how they move.
+    feature_keys: tuple[str, ...] | None = None
     # How the TRAIL constraint is applied: the paper's reversed cross-entropy, or the ordinary
     # cross-entropy with the constraining sets' labels swapped. The reversed term alone has no lower
     # bound, hence the default logit bound; docs/learner.md has the measurements behind both defaults.
@@ -90,6 +93,8 @@ class LearnerConfig(_Section):
     encoder_channels: tuple[int, int, int] = (16, 32, 32)
     policy_hidden_sizes: tuple[int, ...] = (300, 200)
     critic_hidden_sizes: tuple[int, ...] = (400, 300)
+    # Standardise non-camera features per dimension with the first batch's mean and std (all encoders).
+    standardize_features: bool = True
     # Publish parameters to actors every this many learner steps.
     publish_period: int = Field(default=100, gt=0)
     seed: int = 0

@@ -32,11 +32,7 @@ def mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential
 
 
 def layer_norm_mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential:
-    """D4PG's head torso (Acme's LayerNormMLP): Linear -> LayerNorm -> tanh, then ELU layers, linear out.
-
-    The layer norm makes the heads indifferent to the scale of raw proprioception (force/torque sensors
-    read tens of newtons next to centimetre positions), which plain ReLU layers learn around only slowly.
-    """
+    """D4PG's head torso (Acme's LayerNormMLP): Linear -> LayerNorm -> tanh, then ELU layers, linear out."""
     layers: list[nn.Module] = []
     for i, width in enumerate(hidden_sizes):
         layers += [nn.Linear(in_dim, width), *((nn.LayerNorm(width), nn.Tanh()) if i == 0 else (nn.ELU(),))]
@@ -100,6 +96,13 @@ def to_float_images(frames: Tensor, size: int | None = None) -> Tensor:
     return images
 
 
+# Standardised features: a dimension that does not vary in the fitting batch (a touch sensor before any
+# contact) is scaled by 1/FEATURE_STD_FLOOR, and every value is clipped to +-FEATURE_CLIP, so a reading
+# far outside what the batch showed cannot swamp the heads.
+FEATURE_STD_FLOOR = 1e-2
+FEATURE_CLIP = 10.0
+
+
 class ObservationEncoder(nn.Module):
     """Encodes an observation dict to one feature vector: shared pixel encoder per camera + proprio."""
 
@@ -109,13 +112,23 @@ class ObservationEncoder(nn.Module):
         channels: Sequence[int] = (16, 32, 32),
         image_size: int | None = None,
         use_proprio: bool = True,
+        feature_keys: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
         self.camera_keys = camera_keys(observation_space)
-        self.proprio_keys = proprio_keys(observation_space) if use_proprio else []
+        available = proprio_keys(observation_space)
+        unknown = [key for key in feature_keys or () if key not in available]
+        if unknown:
+            raise ValueError(f"feature key {unknown[0]!r} is not in the observation; expected one of {available}")
+        self.proprio_keys = [key for key in available if not feature_keys or key in feature_keys] if use_proprio else []
         self.image_size = image_size
         self.pixels: ResidualEncoder | None = None
-        self.output_dim = sum(math.prod(observation_space[key].shape) for key in self.proprio_keys)
+        self.feature_dim = sum(math.prod(observation_space[key].shape) for key in self.proprio_keys)
+        self.output_dim = self.feature_dim
+        # Per-dimension standardisation of the features, fixed from the first batch (fit_features):
+        # raw proprioception mixes ~40 N force readings with centimetre positions.
+        self.register_buffer("feature_mean", torch.zeros(self.feature_dim))
+        self.register_buffer("feature_std", torch.ones(self.feature_dim))
         if self.camera_keys:
             height, width = observation_space[self.camera_keys[0]].shape[:2]
             if image_size is not None:
@@ -129,6 +142,21 @@ class ObservationEncoder(nn.Module):
         """The observation's camera frames as float [B, 3, S, S] images, ready for augmentation."""
         return {key: to_float_images(observation[key], self.image_size) for key in self.camera_keys}
 
+    def raw_features(self, observation: Mapping[str, Tensor]) -> Tensor | None:
+        """The non-camera keys concatenated [B, feature_dim], before standardisation (None without any)."""
+        if not self.proprio_keys:
+            return None
+        return torch.cat([observation[key].flatten(1).float() for key in self.proprio_keys], dim=1)
+
+    @torch.no_grad()
+    def fit_features(self, observation: Mapping[str, Tensor]) -> None:
+        """Fix the standardisation from a batch: its per-dimension mean, and std floored at FEATURE_STD_FLOOR."""
+        features = self.raw_features(observation)
+        if features is None:
+            return
+        self.feature_mean.copy_(features.mean(0))
+        self.feature_std.copy_(features.std(0, correction=0).clamp_min(FEATURE_STD_FLOOR))
+
     def forward(self, observation: Mapping[str, Tensor], cameras: Mapping[str, Tensor] | None = None) -> Tensor:
         """Features of ``observation``; ``cameras`` (from :meth:`cameras`, maybe augmented) replace its frames."""
         parts: list[Tensor] = []
@@ -137,7 +165,10 @@ class ObservationEncoder(nn.Module):
             stacked = torch.cat([images[key] for key in self.camera_keys])
             features = self.pixels(stacked).chunk(len(self.camera_keys))
             parts.extend(features)
-        parts.extend(observation[key].flatten(1).float() for key in self.proprio_keys)
+        features = self.raw_features(observation)
+        if features is not None:
+            standard = (features - self.feature_mean) / self.feature_std
+            parts.append(standard.clamp(-FEATURE_CLIP, FEATURE_CLIP))
         return torch.cat(parts, dim=1) if len(parts) > 1 else parts[0]
 
 
@@ -217,11 +248,14 @@ class Discriminator(nn.Module):
         use_proprio: bool = False,
         logit_bound: float | None = None,
         spectral_norm: bool = False,
+        feature_keys: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
         has_cameras = bool(camera_keys(observation_space))
         # Without cameras (features mode) the discriminator has to see the features.
-        self.encoder = ObservationEncoder(observation_space, channels, image_size, use_proprio or not has_cameras)
+        self.encoder = ObservationEncoder(
+            observation_space, channels, image_size, use_proprio or not has_cameras, feature_keys
+        )
         self.head = mlp(self.encoder.output_dim, hidden_sizes, 1)
         self.logit_bound = logit_bound
         if spectral_norm:
@@ -257,7 +291,7 @@ def discriminator_from_config(config: Config, observation_space: gym.spaces.Dict
     d = config.discriminator
     return Discriminator(
         observation_space, d.encoder_channels, d.hidden_sizes, d.input_size, d.use_proprio, d.logit_bound,
-        d.spectral_norm,
+        d.spectral_norm, d.feature_keys,
     )  # fmt: skip
 
 

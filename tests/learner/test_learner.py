@@ -68,14 +68,32 @@ def test_steps_on_a_fixed_batch_reduce_critic_loss_and_separate_expert_from_agen
 def test_target_networks_copy_the_online_networks_every_period():
     config = small_config("d4pgfd", learner={"target_update_period": 3})
     learner, data = pixel_setup(config)
-    initial = {k: v.clone() for k, v in learner.target.state_dict().items()}
+    initial = {k: v.clone() for k, v in learner.target.named_parameters()}
     for _ in range(2):
         learner.step(data.batch())
-    assert all(torch.equal(initial[k], v) for k, v in learner.target.state_dict().items())
+    assert all(torch.equal(initial[k], v) for k, v in learner.target.named_parameters())
     learner.step(data.batch())
     online = learner.networks.state_dict()
     assert all(torch.equal(online[k], v) for k, v in learner.target.state_dict().items())
-    assert not all(torch.equal(initial[k], v) for k, v in learner.target.state_dict().items())
+    assert not all(torch.equal(initial[k], v) for k, v in learner.target.named_parameters())
+
+
+def test_first_batch_fixes_the_feature_standardisation_of_every_encoder():
+    config = small_config("gail", discriminator={"use_proprio": True})
+    learner, data = pixel_setup(config)
+    first = data.batch()
+    learner.step(first)
+    raw = learner.networks.encoder.raw_features(first.observation)
+    assert raw is not None and raw.shape[1] > 0
+    for encoder in (learner.networks.encoder, learner.target.encoder, learner.discriminator.encoder):
+        torch.testing.assert_close(encoder.feature_mean, raw.mean(0))
+        torch.testing.assert_close(encoder.feature_std, raw.std(0, correction=0).clamp_min(1e-2))
+        # The features come last in the encoding: standardised, so zero mean over the fitting batch.
+        features = encoder(first.observation)[:, -raw.shape[1] :]
+        assert features.mean(0).abs().max() < 1e-4
+    fitted = learner.networks.encoder.feature_mean.clone()
+    learner.step(data.batch())
+    assert torch.equal(learner.networks.encoder.feature_mean, fitted)
 
 
 @pytest.mark.parametrize("method", ["d4pgfd", "oracle"])
