@@ -6,11 +6,16 @@ env:
   observation: features
   episode_length: 50
 learner:
-  # Returns of 50-step episodes with reward <= 1 per step lie in [0, 50]: a support that fits them, and
-  # 5-step returns so the sparse reward propagates in a few hundred updates rather than thousands.
+  # The reward -log(1 - D) reaches ~5 per step on expert-like frames: a [0, 150] support with discount 0.95
+  # (values up to ~20 rewards) holds the returns; [0, 60] at 0.99 was saturated (mean Q ~50 of 60).
+  discount: 0.95
   v_min: 0.0
-  v_max: 60.0
+  v_max: 150.0
   num_atoms: 51
+discriminator:
+  # D sees the target's offset from the pinch site only. With every feature it told agent from expert by
+  # velocities and force readings (accuracy ~0.97) and GAIL peaked at 0.65; with positions only, at 0.60.
+  feature_keys: [prop_offsets]
 replay:
   n_step: 5
   demo_episodes: 50
