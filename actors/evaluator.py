@@ -10,6 +10,7 @@ a D that scores held-out demos far below training ones has overfit to them).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import signal
 import time
@@ -22,8 +23,10 @@ import torch
 
 from trail.actors.actor import ActingNetworks
 from trail.config import Config, uses_discriminator
+from trail.media import EVAL_EPISODE, spaced_indices
 from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
+from trail.saliency import discriminator_saliency
 
 SCORE_BATCH = 256  # frames per discriminator forward pass when scoring stored frames
 
@@ -38,13 +41,6 @@ class EpisodeResult:
     rewards: list[float] = dataclasses.field(default_factory=list)  # per step (T)
     scores: list[float] = dataclasses.field(default_factory=list)  # D(s) per frame (T+1); empty without D
     frames: list[np.ndarray] | None = None  # the first camera's images (T+1) when recorded, for video
-
-
-def _spaced(count: int, limit: int) -> np.ndarray:
-    """Indices of at most `limit` of `count` items, evenly spaced and including both ends."""
-    if count <= limit:
-        return np.arange(count)
-    return np.linspace(0, count - 1, num=limit).round().astype(np.int64)
 
 
 @torch.no_grad()
@@ -68,7 +64,7 @@ def mean_score(networks: ActingNetworks, observations: dict[str, np.ndarray] | N
     count = len(next(iter(observations.values())))
     if count == 0:
         return None
-    index = _spaced(count, limit)
+    index = spaced_indices(count, limit)
     return float(score_frames(networks, {key: value[index] for key, value in observations.items()}).mean())
 
 
@@ -79,7 +75,7 @@ def demo_frames(episodes: Sequence[Any], limit: int | None = None) -> dict[str, 
         return {}
     frames = {key: np.concatenate([e.observations[key] for e in episodes]) for key in episodes[0].observations}
     if limit is not None:
-        index = _spaced(len(next(iter(frames.values()))), limit)
+        index = spaced_indices(len(next(iter(frames.values()))), limit)
         frames = {key: value[index] for key, value in frames.items()}
     return frames
 
@@ -143,9 +139,13 @@ class Evaluator:
         env: gym.Env,
         train_demos: dict[str, np.ndarray] | None = None,
         holdout_demos: dict[str, np.ndarray] | None = None,
+        save_media: Callable[[str, dict[str, np.ndarray]], str] | None = None,
     ):
         self.config, self.params, self.env = config, params, env
         self.train_demos, self.holdout_demos = train_demos, holdout_demos
+        # (name, arrays) -> the saved file's path for the row; None, or an env without camera: no images.
+        self.save_media = save_media if camera_keys(env.observation_space) else None
+        self.media_due = 0  # the learner step from which the next evaluation records its first episode
         self.networks = ActingNetworks(config, env.observation_space, env.action_space)
         self.seeds = [config.eval.seed + i for i in range(config.eval.episodes)]
         self.handled_version = 0  # the newest bundle `run` has fetched and dealt with (evaluated or skipped)
@@ -154,15 +154,22 @@ class Evaluator:
     def evaluate(self, bundle: ParamsBundle, should_stop: Callable[[], bool] | None = None) -> dict[str, Any] | None:
         """The metrics row of `bundle`'s policy; None when `should_stop()` turned true between episodes."""
         self.networks.load(bundle)
+        step, period = int(bundle["learner_step"]), self.config.rerun.image_period
+        record = self.save_media is not None and period > 0 and step >= self.media_due
         results = []
-        for seed in self.seeds:
+        for i, seed in enumerate(self.seeds):
             if should_stop is not None and should_stop():
                 return None
-            results.append(run_episode(self.networks, self.env, seed))
+            results.append(run_episode(self.networks, self.env, seed, record=record and i == 0))
         summary = summarize(results)
         limit = self.config.eval.demo_frames
         self.evaluations += 1
-        return {
+        media = {}
+        if record and results:
+            assert self.save_media is not None
+            media["media"] = self.save_media(f"evaluator-{step:09d}", self.episode_media(results[0]))
+            self.media_due = (step // period + 1) * period
+        return media | {
             "time": time.time(),
             "role": "evaluator",
             "learner_step": int(bundle["learner_step"]),
@@ -175,6 +182,26 @@ class Evaluator:
             "d_holdout_demos": mean_score(self.networks, self.holdout_demos, limit),
             "d_agent": summary["d_agent"],
         }
+
+    def episode_media(self, result: EpisodeResult, frames: int = 8) -> dict[str, np.ndarray]:
+        """The media of a recorded episode: `frames` evenly spaced frames (and D's saliency on them), and the
+        D(s) and reward of every step. Only the frames the dashboard shows are kept: an episode's 201 frames
+        every image period would outgrow the run."""
+        assert result.frames is not None
+        index = spaced_indices(len(result.frames), frames)
+        shown = np.stack([result.frames[i] for i in index])
+        arrays = {
+            "kind": np.asarray(EVAL_EPISODE),
+            "frames": shown,
+            "frame_index": index,
+            "rewards": np.asarray(result.rewards, np.float32),
+            "scores": np.asarray(result.scores, np.float32),
+        }
+        d, key = self.networks.discriminator, camera_keys(self.env.observation_space)[0]
+        # Saliency needs all of D's inputs: the recorded camera is D's only one, and D sees no features.
+        if d is not None and d.encoder.camera_keys == [key] and not d.encoder.proprio_keys:
+            arrays["saliency"] = discriminator_saliency(d, {key: torch.from_numpy(shown)})
+        return arrays
 
     def run(self, should_stop: Callable[[], bool], write: Callable[[dict[str, Any]], None], poll: float = 0.2) -> None:
         """Evaluate the first published version, then the newest one each time learner_step reaches the next
@@ -201,6 +228,7 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     Ignores SIGINT (the launcher handles Ctrl-C and sets `stop`); logs to logs/evaluator.log and writes its
     rows to metrics.jsonl.
     """
+    from trail.media import save_media
     from trail.metrics import MetricsWriter
     from trail.params import SharedParameters
     from trail.proclog import setup_process_logging
@@ -227,7 +255,8 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
         env = env_from_config(config.env, seed=config.eval.seed)
         params = SharedParameters.connect(params_handle)
         metrics = MetricsWriter(run.metrics_file)
-        evaluator = Evaluator(config, params, env, train, holdout)
+        save = functools.partial(save_media, run.path) if config.rerun.record else None
+        evaluator = Evaluator(config, params, env, train, holdout, save)
         logger.info(
             "evaluating %d episodes (seeds from %d) every %d learner steps", config.eval.episodes,
             config.eval.seed, config.eval.period,

@@ -31,3 +31,5 @@ launch:
   checkpoint_period: 20
   learner_log_period: 5
   actor_log_seconds: 2
+rerun:
+  image_period: 20

@@ -16,6 +16,7 @@ from trail.augment import augment_cameras
 from trail.batch import Batch, flatten_steps, take
 from trail.config import Config, uses_discriminator
 from trail.device import resolve_device
+from trail.media import CONSTRAINT_SETS
 from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 
 ParamsBundle = dict[str, Any]
@@ -124,6 +125,24 @@ class Learner:
         self.discriminator_optimizer.step()
         metrics["logit_abs_max"] = torch.cat(logits).detach().abs().max()
         return metrics
+
+    @torch.no_grad()
+    def constraint_media(self, batch: Batch, count: int = 8) -> dict[str, np.ndarray] | None:
+        """The first camera's frames of up to `count` rows of each constraining set with their D(s) (for the
+        dashboard); None when the batch has no constraining sets or they have no camera."""
+        sets = {"expert": batch.constraint_expert, "agent": batch.constraint_agent}
+        if self.discriminator is None or any(s is None for s in sets.values()):
+            return None
+        keys = self.discriminator.encoder.camera_keys
+        if not keys:
+            return None
+        arrays: dict[str, np.ndarray] = {"kind": np.asarray(CONSTRAINT_SETS)}
+        for side, observation in sets.items():
+            assert observation is not None
+            head = {key: value[:count] for key, value in observation.items()}
+            arrays[f"{side}_frames"] = head[keys[0]].cpu().numpy()
+            arrays[f"{side}_scores"] = torch.sigmoid(self.discriminator(head)).float().cpu().numpy()
+        return arrays
 
     def _penalty_inputs(self, joined: dict[str, Tensor], cameras: dict[str, Tensor]) -> list[Tensor]:
         """Make the discriminator's inputs (camera images, else features) require grad, in place."""

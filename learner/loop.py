@@ -10,6 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from trail.batch import Batch
 from trail.config import Config, constraint_set_size
 from trail.learner.learner import Learner
 from trail.params import ParameterSource
@@ -22,6 +23,7 @@ class LearnerLoop:
         self.config, self.learner, self.replay, self.params = config, learner, replay, params
         self.constraint_size = constraint_set_size(config)
         self._origin: tuple[int, float] | None = None  # (learner step, time) of the first step() call
+        self.last_batch: Batch | None = None
 
     def publish(self) -> int:
         """Export and publish the current parameters; returns their version."""
@@ -34,6 +36,7 @@ class LearnerLoop:
         if self._origin is None:
             self._origin = (self.learner.steps, time.monotonic())
         sampled = self.replay.sample(self.config.learner.batch_size, self.constraint_size, timeout=timeout)
+        self.last_batch = sampled.batch  # for the dashboard's constraining-set images
         result = self.learner.step(sampled.batch)
         if result.priorities is not None:
             self.replay.update_priorities(sampled.keys, result.priorities)

@@ -19,6 +19,7 @@ from trail.config import Config, config_to_yaml, constraint_set_size
 from trail.learner.checkpoint import REPLAY_FILE, load_checkpoint, resolve_checkpoint, save_checkpoint
 from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
+from trail.media import save_media
 from trail.metrics import MetricsWriter
 from trail.replay.sampler import ReplayError
 
@@ -47,6 +48,7 @@ class LearnerRun:
         )  # fmt: skip
         self.loop = LearnerLoop(config, learner, replay, params)
         self.writer = MetricsWriter(run.metrics_file)
+        self.media_due = 0  # the learner step from which the next logged row carries constraining-set images
 
     def restore(self, checkpoint: str) -> None:
         file = resolve_checkpoint(checkpoint)
@@ -67,6 +69,15 @@ class LearnerRun:
         path = save_checkpoint(self.run.checkpoints, state, replay, keep=launch.keep_checkpoints)
         self.log.info("checkpoint %s (%.1f s)", path.name, time.monotonic() - start)
 
+    def _media(self, step: int) -> dict[str, str]:
+        """{"media": path} of the constraining sets' frames when the image period is due, else {}."""
+        rerun = self.config.rerun
+        if not rerun.record or rerun.image_period == 0 or step < self.media_due or self.loop.last_batch is None:
+            return {}
+        self.media_due = (step // rerun.image_period + 1) * rerun.image_period
+        arrays = self.learner.constraint_media(self.loop.last_batch)
+        return {} if arrays is None else {"media": save_media(self.run.path, f"learner-{step:09d}", arrays)}
+
     def train(self, should_stop: Any) -> bool:
         """Steps until the step budget (True) or `should_stop()` (False)."""
         launch = self.config.launch
@@ -86,7 +97,8 @@ class LearnerRun:
             step = self.learner.steps
             if step == 1 or step % launch.learner_log_period == 0 or step == launch.max_learner_steps:
                 row["actor_steps"] = self.replay.tables["agent"].traffic()[0]
-                self.writer.write(row)
+                row["replay_size"] = self.replay.size()
+                self.writer.write(row | self._media(step))
             if step % launch.checkpoint_period == 0:
                 self.checkpoint()
         return True

@@ -166,3 +166,9 @@ def test_a_base_chain_merges_sections_and_refuses_cycles(tmp_path):
     (tmp_path / "e.yaml").write_text("base: nowhere.yaml\n")
     with pytest.raises(ConfigError, match=r"nowhere\.yaml"):
         load_config(tmp_path / "e.yaml")
+
+
+def test_rerun_stream_is_validated_at_the_edge():
+    assert load_config(None, ["rerun.stream=connect=10.0.0.1:9876"]).rerun.stream == "connect=10.0.0.1:9876"
+    with pytest.raises(ConfigError, match=r"rerun\.stream = 'bogus': expected off, spawn or connect=HOST:PORT"):
+        load_config(None, ["rerun.stream=bogus"])

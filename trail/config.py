@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 
 class _Section(BaseModel):
@@ -187,6 +187,27 @@ class LaunchConfig(_Section):
     seed: int = 0
 
 
+class RerunConfig(_Section):
+    """The run's Rerun recording, DIR/recording.rrd, and its live stream (docs/dashboard.md)."""
+
+    record: bool = True
+    # Also stream live: "off", "spawn" (start a local viewer) or "connect=HOST:PORT" (a running viewer).
+    stream: str = "off"
+    # Every this many learner steps: an evaluation episode's frames with D(s) and saliency, and (TRAIL)
+    # the constraining sets' frames with their scores. 0 = no images.
+    image_period: int = Field(default=2000, ge=0)
+    # At most this many learner (or per-actor) rows a second go into the recording; metrics.jsonl keeps all.
+    # Each row is ~20 scalars on 4 timelines, ~0.6 kB in the .rrd: 2 a second is ~4 MB per hour of learner.
+    max_rows_per_second: float = Field(default=2.0, gt=0.0)
+
+    @field_validator("stream")
+    @classmethod
+    def _stream(cls, value: str) -> str:
+        if value not in ("off", "spawn") and not (value.startswith("connect=") and len(value) > len("connect=")):
+            raise ValueError(f"rerun.stream = {value!r}: expected off, spawn or connect=HOST:PORT")
+        return value
+
+
 class Config(_Section):
     """The whole run's configuration, one section per role."""
 
@@ -197,6 +218,7 @@ class Config(_Section):
     actor: ActorConfig = Field(default_factory=ActorConfig)
     eval: EvalConfig = Field(default_factory=EvalConfig)
     launch: LaunchConfig = Field(default_factory=LaunchConfig)
+    rerun: RerunConfig = Field(default_factory=RerunConfig)
 
     @model_validator(mode="after")
     def _batch_split(self) -> Config:

@@ -1,4 +1,5 @@
-"""Synthetic learner batches with a known expert/agent difference, for smoke runs, tests and benchmarks.
+"""Synthetic learner batches with a known expert/agent difference, for smoke runs, tests and benchmarks;
+and a synthetic run directory (metrics and media) for the recording and dashboard.
 
 Two kinds: ``pixels`` frames where expert observations show a bright square (a task-relevant goal cue)
 that agent frames lack, and ``features`` vectors where expert and agent differ in one spurious bit
@@ -6,6 +7,9 @@ that agent frames lack, and ``features`` vectors where expert and agent differ i
 """
 
 from __future__ import annotations
+
+import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -138,3 +142,40 @@ def spurious_feature_batch(
         constraint_expert=frames(constraint_size, constraint_size, early=True),
         constraint_agent=frames(constraint_size, 0, early=True),
     )
+
+
+SYNTHETIC_FRAMES = np.random.default_rng(0).integers(0, 255, (11, 32, 32, 3), dtype=np.uint8)
+
+
+def synthetic_run(run: Path, with_media: bool = True, start: float | None = None) -> None:
+    """A small run's metrics.jsonl: learner, actor and evaluator rows with every recorded key, and (with
+    `with_media`) an evaluation episode and TRAIL constraining sets under DIR/media."""
+    from trail import media
+    from trail.metrics import MetricsWriter
+    from trail.recording import EVALUATOR_SCALARS, LEARNER_SCALARS
+
+    run.mkdir(parents=True, exist_ok=True)
+    start = time.time() if start is None else start
+    frames = SYNTHETIC_FRAMES
+    with MetricsWriter(run / "metrics.jsonl") as writer:
+        for i in range(4):
+            scalars = {key: 0.1 * i for key in LEARNER_SCALARS}
+            writer.write({"time": start + i, "role": "learner", "learner_step": 10 * (i + 1), "actor_steps": 100 * i,
+                          **scalars})  # fmt: skip
+            for actor_id in (0, 1):
+                writer.write({"time": start + i, "role": "actor", "actor_id": actor_id, "actor_steps": 50 * i,
+                              "episodes": i, "early_stops": 0, "version_lag": actor_id})  # fmt: skip
+        row = {"time": start + 5, "role": "evaluator", "learner_step": 40, **{key: 0.5 for key in EVALUATOR_SCALARS}}
+        if with_media:
+            row["media"] = media.save_media(run, "evaluator-40", {
+                "kind": np.asarray(media.EVAL_EPISODE), "frames": frames[[0, 3, 6, 10]],
+                "frame_index": np.array([0, 3, 6, 10]), "rewards": np.zeros(10, np.float32),
+                "scores": np.linspace(0, 1, 11, dtype=np.float32), "saliency": np.ones((4, 16, 16), np.float32),
+            })  # fmt: skip
+        writer.write(row)
+        if with_media:
+            sets = media.save_media(run, "learner-40", {
+                "kind": np.asarray(media.CONSTRAINT_SETS), "expert_frames": frames[:3], "agent_frames": frames[3:6],
+                "expert_scores": np.ones(3, np.float32), "agent_scores": np.zeros(3, np.float32),
+            })  # fmt: skip
+            writer.write({"time": start + 6, "role": "learner", "learner_step": 50, "actor_steps": 400, "media": sets})

@@ -22,8 +22,9 @@ from trail.actors.evaluator import (
     run_episode,
     score_frames,
 )
-from trail.config import validate_config
+from trail.config import RerunConfig, validate_config
 from trail.learner.learner import Learner
+from trail.media import EVAL_EPISODE, load_media, save_media
 from trail.metrics import read_metrics
 from trail.params import SharedParameters
 from trail.rundir import RunDir, demo_variant
@@ -251,3 +252,35 @@ def test_evaluator_process_writes_rows_and_logs_until_stopped(tmp_path: Path, ep
             process.kill()
         process.join(10)
         params.close()
+
+
+def test_evaluate_saves_one_episode_with_scores_and_saliency_once_per_image_period(tmp_path):
+    config = make_config("gail", "pixels").model_copy(update={"rerun": RerunConfig(image_period=100)})
+    env = env_from_config(config.env, seed=0)
+    learner = Learner(config, env.observation_space, env.action_space)
+    params = SharedParameters.create(learner.export_params())
+    saved: list[str] = []
+
+    def save(name, arrays):
+        saved.append(name)
+        return save_media(tmp_path, name, arrays)
+
+    try:
+        evaluator = Evaluator(config, params, env, save_media=save)
+        bundle = learner.export_params()
+        row = evaluator.evaluate(bundle)
+        arrays = load_media(tmp_path, row["media"])
+        assert str(arrays["kind"]) == EVAL_EPISODE and arrays["frames"].shape == (8, 32, 32, 3)
+        assert arrays["frame_index"][0] == 0 and arrays["frame_index"][-1] == LENGTH  # first to last frame
+        first = run_episode(evaluator.networks, env, config.eval.seed, record=True)
+        np.testing.assert_array_equal(arrays["frames"], np.stack(first.frames)[arrays["frame_index"]])
+        assert arrays["rewards"].shape == (LENGTH,) and arrays["scores"].shape == (LENGTH + 1,)
+        np.testing.assert_allclose(arrays["scores"], first.scores, rtol=1e-5)
+        assert arrays["saliency"].shape == (8, 32, 32) and (arrays["saliency"] >= 0).all()
+        assert arrays["saliency"].max() > 0
+        assert "media" not in evaluator.evaluate(bundle)  # the period has not come round again
+        bundle["learner_step"] = 100
+        assert "media" in evaluator.evaluate(bundle) and len(saved) == 2
+    finally:
+        params.close()
+        env.close()

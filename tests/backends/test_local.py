@@ -18,6 +18,7 @@ from trail.config import load_config
 from trail.learner.checkpoint import list_checkpoints, load_checkpoint
 from trail.learner.learner import Learner
 from trail.metrics import read_metrics
+from trail.recording import RECORDING_FILE, entity_paths, rerun_executable
 from trail.tasks.factory import env_from_config
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -100,6 +101,12 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
         lines = (run / "logs" / f"{name}.log").read_text().splitlines()
         assert lines and all(line.startswith(f"{name} ") for line in lines), name
 
+    # The Rerun recording holds the dashboard's series and images (ci.yaml: images every 20 steps).
+    recorded = entity_paths(run / RECORDING_FILE)
+    assert {"/loss/critic", "/discriminator/scores/expert_batch", "/discriminator/scores/constraint_agent",
+            "/discriminator/scores/holdout_demos", "/eval/success", "/throughput/env_steps_per_s",
+            "/eval/episode/frames", "/eval/episode/d_score", "/constraint/expert"} <= recorded  # fmt: skip
+
     # The trained policy differs from the one the learner starts from (same seed, same init).
     config = load_config(run / "config.yaml")
     env = env_from_config(config.env)
@@ -127,6 +134,9 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
     assert resumed[0]["critic_loss"] < 5 * previous + 0.5  # continues from the trained critic, no jump
     final = list_checkpoints(run / "checkpoints")[-1]
     assert int(final.name.removeprefix("step-")) >= 70
+    # The resumed run rebuilt its recording (from the whole metrics history): still a valid, complete .rrd.
+    verify = subprocess.run([rerun_executable(), "rrd", "verify", str(run / RECORDING_FILE)], capture_output=True)
+    assert verify.returncode == 0 and "/constraint/agent" in entity_paths(run / RECORDING_FILE)
     assert _left_in_shm(before) == set()  # replay and parameter segments, semaphores: all unlinked
 
 

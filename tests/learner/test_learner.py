@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -197,3 +198,18 @@ def test_batch_to_moves_nested_observations():
     moved = batch.to("cpu")
     assert isinstance(moved, Batch) and moved.size == 4
     assert moved.constraint_expert["pixels_front"].shape == (2, 24, 24, 3)
+
+
+def test_constraint_media_are_the_constraining_sets_frames_with_their_scores():
+    learner, data = pixel_setup(small_config("trail"))
+    batch = data.batch()
+    arrays = learner.constraint_media(batch, count=4)
+    assert arrays is not None and str(arrays["kind"]) == "constraint_sets"
+    camera = learner.discriminator.encoder.camera_keys[0]
+    for side, observation in (("expert", batch.constraint_expert), ("agent", batch.constraint_agent)):
+        np.testing.assert_array_equal(arrays[f"{side}_frames"], observation[camera][:4].numpy())
+        head = {key: value[:4] for key, value in observation.items()}
+        with torch.no_grad():
+            expected = torch.sigmoid(learner.discriminator(head)).numpy()
+        np.testing.assert_allclose(arrays[f"{side}_scores"], expected, rtol=1e-6)
+    assert learner.constraint_media(pixel_setup(small_config("gail"))[1].batch()) is None  # GAIL has no sets

@@ -67,6 +67,7 @@ class LocalLauncher:
         self.display = display
         self.replay: Any = None
         self.params: Any = None
+        self.recorder: Any = None
 
     # ---- processes --------------------------------------------------------------------------------------
     def _start(self, name: str, target: Any, args: tuple) -> None:
@@ -116,6 +117,7 @@ class LocalLauncher:
                 self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")
             return
         self._kill_all()
+        self.recorder = None  # exit at once: the recording keeps what it has logged so far
         self._release()
         os._exit(130)
 
@@ -125,7 +127,7 @@ class LocalLauncher:
                 child.process.kill()
 
     def _release(self) -> None:
-        for resource in (self.replay, self.params):
+        for resource in (self.recorder, self.replay, self.params):
             if resource is not None:
                 resource.close()
 
@@ -151,6 +153,7 @@ class LocalLauncher:
                 seed=cfg.learner.seed, rate_limit_batch=cfg.learner.batch_size, rate_limit_chunk=cfg.actor.chunk_size,
             )  # fmt: skip
             self.params = SharedParameters.create(ActingNetworks(cfg, *spaces).bundle())
+            self.recorder = self._recorder()
             return self._supervise(spaces)
         finally:
             self._kill_all()
@@ -198,6 +201,15 @@ class LocalLauncher:
         if self.display is not None:
             self.display.close(status)
         return code
+
+    def _recorder(self) -> Any:
+        """The Rerun recorder of DIR/recording.rrd (None when rerun.record is off)."""
+        if not self.config.rerun.record:
+            return None
+        from trail.recording import RunRecorder
+
+        rerun = self.config.rerun
+        return RunRecorder(self.run.path, rerun.stream, max_rows_per_second=rerun.max_rows_per_second).start()
 
     def _restart_dead(self) -> None:
         for name, child in list(self.children.items()):

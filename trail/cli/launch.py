@@ -29,6 +29,10 @@ def parser() -> argparse.ArgumentParser:
         "--resume", nargs="?", const="", metavar="DIR", help="continue the stopped run in DIR (or in --run-dir)"
     )
     parser.add_argument("--force", action="store_true", help="start over in a non-empty run dir (demos are kept)")
+    parser.add_argument(
+        "--rerun", metavar="MODE", help="also stream the Rerun recording live: spawn (a local viewer), "
+        "connect=HOST:PORT (a running viewer) or off (rerun.stream; DIR/recording.rrd is written either way)",
+    )  # fmt: skip
     parser.add_argument("--print-config", action="store_true", help="print the resolved config as YAML and exit")
     return parser
 
@@ -59,6 +63,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     overrides = list(args.overrides)
     if args.actors is not None:
         overrides.append(f"launch.actors={args.actors}")
+    if args.rerun is not None:
+        overrides.append(f"rerun.stream={args.rerun}")
     from trail.rundir import RunDir, RunDirError
 
     try:

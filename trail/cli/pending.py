@@ -6,8 +6,6 @@ import argparse
 import sys
 
 _PENDING = {
-    "trail-dashboard": "opens a run's Rerun recording with the discriminator blueprint (dashboards issue)",
-    "trail-plot": "draws learning curves from metrics.jsonl (dashboards issue)",
     "trail-experiment": "runs method x task x seed matrices and reports them (experiments issue)",
 }
 
@@ -17,14 +15,6 @@ def _pending(prog: str) -> int:
     parser.parse_known_args()
     print(f"{prog}: not available yet: {_PENDING[prog]}", file=sys.stderr)
     return 2
-
-
-def dashboard() -> int:
-    return _pending("trail-dashboard")
-
-
-def plot() -> int:
-    return _pending("trail-plot")
 
 
 def experiment() -> int:
