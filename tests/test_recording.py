@@ -109,3 +109,14 @@ def test_rows_are_rate_limited_per_process_but_evaluations_and_media_always_kept
     recording.log_row({"time": 100.95, "role": "evaluator", "learner_step": 9, "eval_success": 0.5})
     recording.log_row({"time": 100.96, "role": "actor", "actor_id": 1, "actor_steps": 5})  # another process
     assert recording.dropped == 8 and recording.learner_step == 9
+
+
+def test_force_removes_the_previous_runs_recording_and_media_but_keeps_demos(tmp_path):
+    from trail.rundir import RunDir
+
+    synthetic_run(tmp_path)
+    RunRecorder(tmp_path).start().close()
+    (tmp_path / "demos").mkdir()
+    RunDir(tmp_path).prepare(force=True)
+    assert not (tmp_path / RECORDING_FILE).exists() and not (tmp_path / "media").exists()
+    assert (tmp_path / "demos").is_dir()

@@ -17,7 +17,9 @@ from typing import Any
 
 from trail.config import Config, config_to_yaml, load_config
 
-_OWNED = ("config.yaml", "metrics.jsonl", "processes.json", "run.json", "checkpoints", "logs")
+# What a run writes (the Rerun recording and its media included); --force removes these and nothing else.
+_OWNED = ("config.yaml", "metrics.jsonl", "processes.json", "run.json", "checkpoints", "logs", "recording.rrd",
+          "media")  # fmt: skip
 
 
 class RunDirError(ValueError):
