@@ -79,6 +79,8 @@ class ActorStats:
     actor_steps: int = 0
     episodes: int = 0
     early_stops: int = 0
+    # The step at which each episode that AES ended since the previous row stopped (the stop-step distribution).
+    stop_steps: list[int] = dataclasses.field(default_factory=list)
     last_return: float = 0.0
     last_success: float = 0.0  # the last finished episode's return / episode length
     param_version: int = 0
@@ -148,10 +150,15 @@ class Actor:
             self._episode(target, should_stop)
             if self.report is not None and time.monotonic() - self._reported >= self.config.launch.actor_log_seconds:
                 self._reported = time.monotonic()
-                self.report(self.stats.row())
+                self._report()
         if self.report is not None:
-            self.report(self.stats.row())
+            self._report()
         return self.stats
+
+    def _report(self) -> None:
+        assert self.report is not None
+        self.report(self.stats.row())
+        self.stats.stop_steps = []
 
     def _episode(self, target: int | None, should_stop: Callable[[], bool] | None) -> None:
         cfg = self.config.actor
@@ -183,6 +190,7 @@ class Actor:
             done = terminated or truncated or stopped or out_of_budget
             if stopped and not (terminated or truncated):
                 self.stats.early_stops += 1
+                self.stats.stop_steps.append(length)
             if done or len(actions) == cfg.chunk_size:
                 self._write(episode, first_step, frames, actions, rewards, versions, final=done, terminated=terminated)
                 first_step += len(actions)

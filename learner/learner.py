@@ -77,8 +77,13 @@ class Learner:
             rewards = self._rewards(batch)
             metrics |= {"reward_mean": rewards.mean(), "reward_max": rewards.max()}
             features = self.networks.encoder(batch.observation)
-            critic_metrics, priorities = self._update_critic(batch, features, rewards)
-            metrics |= critic_metrics | self._update_policy(features.detach())
+            weight = batch.weight
+            if not self.config.learner.demos_in_rl:  # demonstrations train D only: drop them from the RL update
+                agent = (~batch.is_demo).to(weight.dtype)
+                weight = weight * agent / agent.mean().clamp_min(1e-8)
+            critic_metrics, priorities = self._update_critic(batch, features, rewards, weight)
+            policy_features = features if self.config.learner.demos_in_rl else features[~batch.is_demo]
+            metrics |= critic_metrics | self._update_policy(policy_features.detach())
         self.steps += 1
         if self.steps % self.config.learner.target_update_period == 0:
             self.target.load_state_dict(self.networks.state_dict())
@@ -171,16 +176,16 @@ class Learner:
                 per_step = losses.imitation_reward(logits).view(batch.size, -1)
         return (batch.reward_discount * per_step).sum(1)
 
-    def _update_critic(self, batch: Batch, features: Tensor, rewards: Tensor) -> tuple[dict[str, Tensor], Tensor]:
+    def _update_critic(
+        self, batch: Batch, features: Tensor, rewards: Tensor, weight: Tensor
+    ) -> tuple[dict[str, Tensor], Tensor]:
         critic = self.networks.critic
         with torch.no_grad():
             next_features = self.target.encoder(batch.next_observation)
             next_action = self.target.policy(next_features)
             next_probs = self.target.critic(next_features, next_action).softmax(-1)
         logits = critic(features, batch.action)
-        loss, per_example = losses.d4pg_critic_loss(
-            logits, next_probs, rewards, batch.discount, critic.atoms, batch.weight
-        )
+        loss, per_example = losses.d4pg_critic_loss(logits, next_probs, rewards, batch.discount, critic.atoms, weight)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_optimizer.step()

@@ -177,7 +177,9 @@ class LocalReplay:
             raise KeyError(f"replay table {table!r} does not exist; tables: {', '.join(self.tables)}")
         storage = self.tables[table]
         if self.rate is not None and table == "agent":
-            self._wait(lambda: self.rate.can_insert(*storage.traffic(), chunk.transitions), timeout, "insert")
+            # Admit a whole chunk once there is room for one transition (overshooting by less than a chunk):
+            # waiting for room for all of it starves actors with long chunks while others insert short ones.
+            self._wait(lambda: self.rate.can_insert(*storage.traffic(), 1), timeout, "insert")
         storage.insert(chunk)
 
     @property

@@ -24,6 +24,9 @@ TASK_STATE = "task_state"  # features mode: position + quaternion of every prop,
 # features mode: each prop's position relative to the pinch site (the vector a reaching policy needs, which
 # an MLP otherwise has to learn as a difference of two absolute inputs)
 PROP_OFFSETS = "prop_offsets"
+# features mode with an `appearance` variant: 1.0 for the expert's body, 0.0 for the agent's. Pixels show the
+# body colour; in features mode this key is that colour, a task-irrelevant feature (the diagnostic's spurious bit).
+BODY_APPEARANCE = "body_appearance"
 OBSERVATIONS = ("pixels", "features")
 APPEARANCES = (None, "expert", "agent")
 MAX_DISTRACTORS = len(props_lib.DISTRACTOR_COLOURS)
@@ -109,6 +112,8 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if observation == "features":  # low-dimensional mode: proprio + every prop's pose, no camera
             proprio[TASK_STATE] = gym.spaces.Box(-np.inf, np.inf, (7 * len(self.props),), np.float32)
             proprio[PROP_OFFSETS] = gym.spaces.Box(-np.inf, np.inf, (3 * len(self.props),), np.float32)
+            if appearance is not None:
+                proprio[BODY_APPEARANCE] = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
         self.observation_space = gym.spaces.Dict({**pixels, **proprio})
         self.action_space = gym.spaces.Box(-1.0, 1.0, (workspace.action_dim,), np.float32)
         if seed is not None:
@@ -242,4 +247,6 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 np.concatenate([self.data.xpos[bodies], self.data.xquat[bodies]], 1).ravel().astype(np.float32)
             )
             obs[PROP_OFFSETS] = (self.data.xpos[bodies] - obs["pinch_site_pos"]).ravel().astype(np.float32)
+            if self.appearance is not None:
+                obs[BODY_APPEARANCE] = np.full(1, self.appearance == "expert", np.float32)
         return obs

@@ -55,7 +55,7 @@ def test_resolved_yaml_loads_back_to_the_same_config(tmp_path):
     assert load_config(path) == config
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("**/*.yaml")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.name)  # experiments/: specs
 def test_shipped_configs_validate(path):
     load_config(path)
 
@@ -74,11 +74,13 @@ def test_shipped_configs_validate(path):
         ("learner.method=dagger", ["learner.method", "'trail'"]),
         ("replay.demo_fraction=0", ["replay.demo_fraction", "at least one demonstration"]),
         ("batch_size", ["batch_size", "section.key=value"]),
+        ("replay.constraint_frames=200", ["replay.constraint_frames = 200", "env.episode_length = 200"]),
+        ("learner.method=oracle learner.demos_in_rl=false", ["learner.demos_in_rl", "oracle"]),
     ],
 )
 def test_bad_values_are_one_line_errors(override, names):
     with pytest.raises(ConfigError) as caught:
-        load_config(None, [override])
+        load_config(None, override.split(" "))
     message = str(caught.value)
     assert "\n" not in message
     for name in names:

@@ -93,6 +93,11 @@ class LearnerConfig(_Section):
     encoder_channels: tuple[int, int, int] = (16, 32, 32)
     policy_hidden_sizes: tuple[int, ...] = (300, 200)
     critic_hidden_sizes: tuple[int, ...] = (400, 300)
+    # The non-camera keys the policy and critic see (null = all of them); e.g. leave out a feature only D sees.
+    feature_keys: tuple[str, ...] | None = None
+    # Demonstrations also train the critic and policy (D4PGfD, paper section 5, after Vecerik et al.); off:
+    # they train only the discriminator and the RL update sees agent rows only (off-policy GAIL without them).
+    demos_in_rl: bool = True
     # Standardise non-camera features per dimension with the first batch's mean and std (all encoders).
     standardize_features: bool = True
     # Publish parameters to actors every this many learner steps.
@@ -103,6 +108,8 @@ class LearnerConfig(_Section):
     def _support(self) -> LearnerConfig:
         if self.v_min >= self.v_max:
             raise ValueError(f"learner.v_min = {self.v_min}: expected v_min < v_max = {self.v_max}")
+        if self.method == "oracle" and not self.demos_in_rl:
+            raise ValueError("learner.demos_in_rl = false: expected true for method oracle (its reward is on demos)")
         for key in ("encoder_channels", "policy_hidden_sizes", "critic_hidden_sizes"):
             if any(width <= 0 for width in getattr(self, key)):
                 raise ValueError(f"learner.{key} = {list(getattr(self, key))}: expected positive widths")
@@ -126,11 +133,15 @@ class ReplayConfig(_Section):
     holdout_demos: str | None = None
     demo_episodes: int = Field(default=100, gt=0)
     holdout_episodes: int = Field(default=25, ge=0)
+    # Task options the recorded demonstrations use on top of env.variant, e.g. {appearance: expert} while the
+    # actors run {appearance: agent} (the paper's "different body appearance").
+    demo_variant: dict[str, Any] = Field(default_factory=dict)
     # Random-policy episodes recorded into each random table (constraint_source: random).
     random_episodes: int = Field(default=10, gt=0)
     n_step: int = Field(default=1, gt=0)
-    # Constraining sets: the first K frames of every episode, or frames of a random policy.
-    constraint_frames: int = Field(default=10, ge=1, le=20)
+    # Constraining sets: the first K frames of every episode (paper: K = 10; Figure 16 compares 1 to 50), or
+    # frames of a random policy.
+    constraint_frames: int = Field(default=10, ge=1, le=1000)
     constraint_source: Literal["early", "random"] = "early"
     # Size of each constraining set drawn per learner batch (0: none, for methods without TRAIL sets).
     constraint_batch_size: int = Field(default=64, ge=0)
@@ -222,6 +233,12 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _batch_split(self) -> Config:
+        frames, length = self.replay.constraint_frames, self.env.episode_length
+        if self.learner.method == "trail" and self.replay.constraint_source == "early" and frames >= length:
+            raise ValueError(
+                f"replay.constraint_frames = {frames}: expected fewer than env.episode_length = {length} frames"
+                " (the first K frames of every episode are the constraining sets)"
+            )
         demos = demo_rows(self)
         if demos < 1:
             raise ValueError(

@@ -224,9 +224,10 @@ class ActorCritic(nn.Module):
         v_min: float = -50.0,
         v_max: float = 150.0,
         num_atoms: int = 21,
+        feature_keys: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
-        self.encoder = ObservationEncoder(observation_space, channels)
+        self.encoder = ObservationEncoder(observation_space, channels, feature_keys=feature_keys)
         dim = self.encoder.output_dim
         self.policy = Policy(dim, action_dim, policy_hidden_sizes)
         self.critic = DistributionalCritic(dim, action_dim, critic_hidden_sizes, v_min, v_max, num_atoms)
@@ -282,7 +283,7 @@ def actor_critic_from_config(
     cfg = config.learner
     return ActorCritic(
         observation_space, int(math.prod(action_space.shape)), cfg.encoder_channels, cfg.policy_hidden_sizes,
-        cfg.critic_hidden_sizes, cfg.v_min, cfg.v_max, cfg.num_atoms,
+        cfg.critic_hidden_sizes, cfg.v_min, cfg.v_max, cfg.num_atoms, cfg.feature_keys,
     )  # fmt: skip
 
 

@@ -1,8 +1,8 @@
 """A run directory's layout and the files the launcher owns in it; demonstrations the run trains from.
 
 ``config.yaml`` (the resolved config), ``metrics.jsonl``, ``processes.json`` (name -> pid), ``run.json``
-(the demo datasets, process start counts), ``checkpoints/``, ``logs/`` and, when the run records its own
-demonstrations, ``demos/`` (Minari datasets).
+(the demo datasets, process start counts, wall seconds so far, how the run ended), ``checkpoints/``,
+``logs/`` and, when the run records its own demonstrations, ``demos/`` (Minari datasets).
 """
 
 from __future__ import annotations
@@ -107,11 +107,14 @@ def demo_variant(config: Config) -> dict[str, Any]:
         "image_size": env.image_size,
         "episode_length": env.episode_length,
         **env.variant,
+        **config.replay.demo_variant,
     }
 
 
-def ensure_demos(config: Config, run_dir: RunDir, *, workers: int = 1, say: Callable[[str], None] = print) -> DemoPaths:
-    """The run's demo datasets: `replay.demos` if set, else recorded (once) into ``run_dir/demos``."""
+def ensure_demos(config: Config, run_dir: RunDir, *, workers: int = 1, say: Callable[[str], None] = print,
+                 demos_dir: Path | None = None) -> DemoPaths:  # fmt: skip
+    """The run's demo datasets: `replay.demos` if set, else recorded (once) into ``run_dir/demos``
+    (or into `demos_dir`, where an experiment keeps the datasets its runs share)."""
     from trail.tasks import demos
 
     cfg = config.replay
@@ -126,12 +129,12 @@ def ensure_demos(config: Config, run_dir: RunDir, *, workers: int = 1, say: Call
         wanted.append((holdout_id, cfg.holdout_episodes, demos.HOLDOUT_SEED_OFFSET))
     paths = []
     for dataset_id, count, seed in wanted:
-        path = run_dir.demos / dataset_id
+        path = (demos_dir or run_dir.demos) / dataset_id
         if not (path / "data" / "metadata.json").is_file():
             say(f"recording {count} scripted-expert demonstrations of {config.env.task} into {path}")
             recording = demos.record(config.env.task, count, seed=seed, workers=workers, variant=variant)
             demos.write_dataset(
-                dataset_id, recording.episodes, run_dir.demos, task=config.env.task, variant=variant,
+                dataset_id, recording.episodes, demos_dir or run_dir.demos, task=config.env.task, variant=variant,
                 metadata={"trail_first_seed": seed, "trail_attempts": recording.attempts},
             )  # fmt: skip
         paths.append(str(path))

@@ -97,6 +97,19 @@ def test_fixed_early_stopping_ends_episodes_and_they_still_bootstrap():
     params.close()
 
 
+def test_actor_rows_report_the_aes_stop_steps_since_the_previous_row():
+    config, env, learner, replay, params = setup("gail", early_stopping="fixed", fixed_stop_step=5)
+    params.publish(learner.export_params())
+    rows: list[dict] = []
+    actor = Actor(config, 0, env, replay, params, seed=2, report=rows.append)
+    actor.run(steps=10)
+    actor.run(steps=5)
+    assert [row["stop_steps"] for row in rows] == [[5, 5], [5]]  # each row holds only its own stops
+    assert rows[-1]["early_stops"] == 3
+    replay.close()
+    params.close()
+
+
 def test_two_actor_processes_fill_one_replay():
     config, _, learner, replay, params = setup()
     params.publish(learner.export_params())

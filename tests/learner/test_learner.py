@@ -97,6 +97,34 @@ def test_first_batch_fixes_the_feature_standardisation_of_every_encoder():
     assert torch.equal(learner.networks.encoder.feature_mean, fitted)
 
 
+def test_without_demos_in_rl_the_critic_and_policy_learn_from_agent_rows_only():
+    batch = pixel_setup(small_config("gail"))[1].batch()
+    demos_changed = dataclasses.replace(batch, action=torch.where(batch.is_demo[:, None], 1.0, batch.action))
+    losses = {}
+    for demos_in_rl in (False, True):
+        config = small_config("gail", learner={"demos_in_rl": demos_in_rl})
+        for name, candidate in (("same", batch), ("changed", demos_changed)):
+            torch.manual_seed(0)
+            learner = Learner(config, *pixel_spaces(config.env.image_size))
+            metrics = learner.step(candidate).metrics
+            losses[demos_in_rl, name] = (metrics["critic_loss"], metrics["policy_loss"])
+    # The demonstrations' actions enter neither loss without them in the RL update, and do with them.
+    assert losses[False, "same"] == pytest.approx(losses[False, "changed"], rel=1e-6)
+    assert abs(losses[True, "same"][0] - losses[True, "changed"][0]) > 1e-4
+    assert losses[False, "same"][1] != pytest.approx(losses[True, "same"][1], rel=1e-6)  # policy: agent rows only
+
+
+def test_learner_feature_keys_hide_a_feature_from_the_policy_and_critic():
+    from trail.synthetic import features_spaces
+
+    space, action = features_spaces(8)
+    space = type(space)({**space.spaces, "bit": type(action)(0.0, 1.0, (1,))})
+    config = small_config("gail", env={"observation": "features"}, learner={"feature_keys": ["features"]})
+    learner = Learner(config, space, action)
+    assert learner.networks.encoder.proprio_keys == ["features"]
+    assert learner.discriminator is not None and learner.discriminator.encoder.proprio_keys == ["bit", "features"]
+
+
 @pytest.mark.parametrize("method", ["d4pgfd", "oracle"])
 def test_env_and_oracle_rewards_come_from_the_batch_not_a_discriminator(method):
     config = small_config(method)

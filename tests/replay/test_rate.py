@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
@@ -78,3 +79,38 @@ def test_whole_chunk_inserts_and_batch_samples_never_deadlock():
             else:
                 inserted += chunk
         assert sampled > 0 and abs(32.0 * inserted - sampled - 32.0 * 200) <= rate.error + 32.0 * chunk
+
+
+def test_a_writer_of_long_chunks_is_not_starved_by_one_of_short_chunks():
+    # One actor whose episodes AES cuts short (5-transition chunks) and one writing whole 40-transition chunks:
+    # both must keep inserting while the learner samples (measured: the long-chunk actor stalled for minutes).
+    config = ReplayConfig(
+        capacity=20000, min_size=50, samples_per_insert=8.0, samples_per_insert_tolerance=0.1, constraint_batch_size=0
+    )
+    replay = LocalReplay.create(config, SPACE, ACTIONS, rate_limit_batch=8)
+    stop = threading.Event()
+    inserted = {5: 0, 40: 0}
+
+    def write(size: int) -> None:
+        tag = size * 100_000
+        while not stop.is_set():
+            obs, act, rew = episode(size, tag)
+            try:
+                replay.insert(episode_chunks(obs, act, rew, episode=tag, chunk_size=size)[0], timeout=0.2)
+                inserted[size] += 1
+            except ReplayError:
+                pass
+            tag += 1
+
+    writers = [threading.Thread(target=write, args=(size,)) for size in inserted]
+    for writer in writers:
+        writer.start()
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        with contextlib.suppress(ReplayError):
+            replay.sample(8, timeout=0.2)
+    stop.set()
+    for writer in writers:
+        writer.join(10)
+    replay.close()
+    assert inserted[40] >= 10 and inserted[5] >= 10, inserted

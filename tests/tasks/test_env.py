@@ -93,6 +93,16 @@ def test_features_mode_is_proprio_plus_prop_poses_without_a_camera():
     assert not np.array_equal(moved["arm_joint_pos"], obs["arm_joint_pos"])
 
 
+def test_features_mode_shows_the_body_appearance_as_one_spurious_feature():
+    expert = make("jaco/reach", observation="features", appearance="expert").reset(seed=1)[0]
+    agent = make("jaco/reach", observation="features", appearance="agent").reset(seed=1)[0]
+    assert expert["body_appearance"].tolist() == [1.0] and agent["body_appearance"].tolist() == [0.0]
+    for key in expert.keys() - {"body_appearance"}:
+        np.testing.assert_array_equal(expert[key], agent[key])  # the same physics: only that feature differs
+    assert "body_appearance" not in make("jaco/reach", observation="features").reset(seed=1)[0]
+    assert "body_appearance" not in make("jaco/reach", appearance="agent").reset(seed=1)[0]  # pixels show it
+
+
 def test_reach_is_solved_within_two_centimetres_of_the_target():
     env = make("jaco/reach")
     obs, _ = env.reset(seed=0)

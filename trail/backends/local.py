@@ -24,6 +24,7 @@ from trail.rundir import RunDir
 from trail.status import RunStatus, StatusDisplay
 
 log = logging.getLogger("trail.launch")
+_STATE_SECONDS = 10.0
 _POLL_SECONDS = 0.2
 EPISODES_PER_START = 1 << 20  # episode ids an actor may use per start before the next start's range
 
@@ -172,11 +173,17 @@ class LocalLauncher:
             self._start_actor(actor_id)
         if cfg.eval.episodes > 0:
             self._start_evaluator()
-        deadline = time.monotonic() + cfg.launch.max_wall_seconds
-        code = 0
+        started = time.monotonic()
+        deadline = started + cfg.launch.max_wall_seconds
+        wall_before, saved = float(self.state.get("wall_seconds", 0.0)), started
+        self.state.pop("end", None)  # a resumed run is running again until it writes its new end
+        code, complete = 0, False
         while not self.stop.is_set():
             time.sleep(_POLL_SECONDS)
             status.update(follower.new_rows())
+            if time.monotonic() - saved > _STATE_SECONDS:  # so a killed launcher still leaves its wall time
+                saved = time.monotonic()
+                self._save_wall(wall_before + saved - started)
             if self.display is not None:
                 self.display.refresh(status)
             learner = self.children["learner"].process
@@ -194,13 +201,22 @@ class LocalLauncher:
             else:
                 self._restart_dead()
                 continue
+            complete = code == 0  # a budget or the target ended it (not a signal, not a dead learner)
             self.stop.set()
         self._say(f"stopping: {self.reason}")
         code = self._shutdown(code)
         status.update(follower.new_rows())
+        self.state["end"] = {"reason": self.reason, "complete": complete and code == 0, "code": code,
+                             "learner_step": status.learner_step, "time": time.time()}  # fmt: skip
+        self._save_wall(wall_before + time.monotonic() - started)
         if self.display is not None:
             self.display.close(status)
         return code
+
+    def _save_wall(self, seconds: float) -> None:
+        """run.json's `wall_seconds`: the supervised time of this run over all its resumes."""
+        self.state["wall_seconds"] = round(seconds, 1)
+        self.run.write_state(self.state)
 
     def _recorder(self) -> Any:
         """The Rerun recorder of DIR/recording.rrd (None when rerun.record is off)."""

@@ -1,0 +1,143 @@
+"""report.md from hand-written run directories: the numbers in its tables and the figures beside it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from trail.config import load_config
+from trail.experiments.analysis import expert_progress, mean_std, summarize_run
+from trail.experiments.report import write_report
+from trail.experiments.spec import build_spec, config_dirs
+from trail.metrics import MetricsWriter
+from trail.rundir import RunDir
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+T0 = 1_700_000_000.0
+
+
+def write_run(path: Path, config_name: str, successes: list[float], gap: float, stops: list[int], demos: str) -> None:
+    """Learner rows every 10 steps, an evaluation every 20 (D on holdout demos `gap` below train), and one
+    actor that restarts halfway (its counters go back to 0) and reports AES stop steps."""
+    run = RunDir(path)
+    run.prepare()
+    run.write_config(load_config(CONFIGS / config_name))
+    run.write_state({"demos": {"train": demos, "holdout": None}, "end": {"complete": True}, "wall_seconds": 9.0})
+    with MetricsWriter(run.metrics_file) as writer:
+        for step in range(10, 20 * len(successes) + 1, 10):
+            writer.write({"time": T0 + step, "role": "learner", "learner_step": step, "actor_steps": 50 * step,
+                          "accuracy": 0.9, "constraint_accuracy": 0.5})  # fmt: skip
+        for i, success in enumerate(successes):
+            writer.write({"time": T0 + 20 * i + 1, "role": "evaluator", "learner_step": 20 * i,
+                          "eval_success": success, "eval_return": 50 * success, "d_train_demos": 0.8,
+                          "d_holdout_demos": 0.8 - gap})  # fmt: skip
+        half = len(stops) // 2
+        writer.write({"time": T0, "role": "actor", "actor_id": 0, "actor_steps": 100, "episodes": 4,
+                      "early_stops": half, "stop_steps": stops[:half]})  # fmt: skip
+        writer.write({"time": T0 + 5, "role": "actor", "actor_id": 0, "actor_steps": 30, "episodes": 3,
+                      "early_stops": len(stops) - half, "stop_steps": stops[half:]})  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory) -> str:
+    from trail.tasks import demos
+
+    root = tmp_path_factory.mktemp("demos")
+    variant = {"observation": "features", "episode_length": 30}
+    recording = demos.record("jaco/reach", 3, variant=variant)
+    demos.write_dataset("trail/jaco-reach/expert-v0", recording.episodes, root, task="jaco/reach", variant=variant)
+    return str(root / "trail/jaco-reach/expert-v0")
+
+
+def test_the_summary_counts_restarted_actors_and_averages_the_last_evaluations(tmp_path, demos):
+    write_run(tmp_path / "r", "trail.yaml", [0.0, 0.5, 1.0, 0.75], gap=0.2, stops=[11, 12, 30, 13], demos=demos)
+    summary = summarize_run(tmp_path / "r", complete=True)
+    assert (summary.final_success, summary.best_success, summary.evaluations) == (0.75, 1.0, 4)
+    assert summary.episodes == 7 and summary.early_stops == 4 and summary.stop_steps == (11, 12, 30, 13)
+    assert summary.d_train - summary.d_holdout == pytest.approx(0.2)
+    assert summary.learner_step == 80 and summary.actor_steps == 4000
+
+
+def test_mean_std_is_the_sample_std_and_skips_missing_values():
+    assert mean_std([0.2, 0.4, None]) == pytest.approx((0.3, float(np.std([0.2, 0.4], ddof=1)), 2))
+    assert mean_std([0.5]) == (0.5, 0.0, 1) and mean_std([None]) is None
+
+
+def test_expert_progress_is_zero_at_the_reset_and_grows_with_k(demos):
+    progress = expert_progress(demos, (1, 5, 20))
+    assert progress.episodes == 3
+    assert 0.0 <= progress.approach_at[1] < progress.approach_at[5] < progress.approach_at[20] <= 1.0
+    assert progress.first_success_step is not None and 1 <= progress.first_success_step < 30
+
+
+def test_the_report_tables_mean_and_std_over_seeds_with_figures(tmp_path, demos):
+    spec = build_spec({"tasks": "jaco/reach", "methods": "trail,gail_aes", "seeds": 2, "budget": "1h"}, config_dirs())
+    final = {("trail", 0): 0.8, ("trail", 1): 1.0, ("gail_aes", 0): 0.1, ("gail_aes", 1): 0.3}
+    for run in spec.runs(tmp_path):
+        gap = 0.02 if run.method.name == "trail" else 0.4
+        successes = [0.0, 0.5, final[(run.method.name, run.seed)]]
+        write_run(run.path, f"{run.method.name}.yaml", successes, gap, stops=[10, 11, 12, 40], demos=demos)
+    report = write_report(spec, tmp_path).read_text()
+    std = np.std([0.8, 1.0], ddof=1)
+    assert f"| jaco/reach | trail | 0.90 ± {std:.2f} (n=2) | 0.90 ± {std:.2f} (n=2) | 60 | 3000 | 2/2 |" in report
+    assert "| jaco/reach | gail_aes | 0.20 ± 0.14 (n=2) |" in report
+    assert "| jaco/reach | trail | 0.90 ± 0.00 (n=2) | 0.50 ± 0.00 (n=2) | 0.800 ± 0.000 (n=2) | 0.780" in report
+    assert "| 0.400 ± 0.000 (n=2) |" in report  # gail_aes's train - held-out gap
+    quartiles = " / ".join(f"{q:.0f}" for q in np.percentile([10, 11, 12, 40] * 2, [25, 50, 75]))
+    assert f"| jaco/reach | trail | 14 | 57% | {quartiles} | 10–40 |" in report  # 8 of 14 episodes ended by AES
+    assert "| jaco/reach | 3 |" in report  # the expert progress row, from the runs' demos
+    for name in ("curves-jaco-reach.png", "demo-scores-jaco-reach.png"):
+        assert f"]({name})" in report
+        with Image.open(tmp_path / name) as image:
+            assert image.size[0] >= 900
+
+
+def test_a_report_of_runs_that_have_not_started_says_so(tmp_path):
+    spec = build_spec({"tasks": "jaco/lift", "methods": "trail", "seeds": 3, "budget": "1h"}, config_dirs())
+    report = write_report(spec, tmp_path).read_text()
+    assert "| jaco/lift | trail | – | – | – | – | 0/3 |" in report
+    assert "![" not in report
+
+
+@pytest.mark.parametrize(("uses_bit", "expected_gap"), [(True, 1.0), (False, 0.0)])
+def test_appearance_reliance_replays_demos_in_the_agent_body(tmp_path, uses_bit, expected_gap):
+    """A D trained to read body_appearance scores the replayed demos like an agent; one that ignores it does not."""
+    import torch
+
+    from trail.config import validate_config
+    from trail.experiments.analysis import appearance_reliance
+    from trail.learner.checkpoint import save_checkpoint
+    from trail.networks import discriminator_from_config
+    from trail.rundir import ensure_demos
+    from trail.tasks.factory import env_from_config
+
+    config = validate_config({
+        "env": {"task": "jaco/reach", "observation": "features", "episode_length": 20,
+                "variant": {"appearance": "agent"}},
+        "learner": {"method": "gail"},
+        "discriminator": {"feature_keys": ["body_appearance", "prop_offsets"]},
+        "replay": {"demo_variant": {"appearance": "expert"}, "demo_episodes": 2, "holdout_episodes": 0},
+    })  # fmt: skip
+    run = RunDir(tmp_path / "run")
+    run.prepare()
+    run.write_config(config)
+    paths = ensure_demos(config, run, say=lambda _: None)
+    run.write_state({"demos": {"train": paths.train, "holdout": None}})
+    d = discriminator_from_config(config, env_from_config(config.env).observation_space)
+    optimiser = torch.optim.Adam(d.parameters(), 1e-2)
+    bits = torch.tensor([[0.0], [1.0]]).repeat(32, 1)
+    offsets = torch.randn(64, 3) * 0.1
+    for _ in range(300):  # logit = f(bit) when uses_bit, else a constant score of ~0.5
+        logits = d({"body_appearance": bits, "prop_offsets": offsets})
+        target = bits[:, 0] if uses_bit else torch.full((64,), 0.5)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, target)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    save_checkpoint(run.checkpoints, {"learner": {"steps": 1, "discriminator": d.state_dict()}})
+    reliance = appearance_reliance(run.path)
+    assert reliance is not None and reliance.episodes == 2
+    assert reliance.recorded - reliance.agent_body == pytest.approx(expected_gap, abs=0.08)

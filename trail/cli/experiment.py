@@ -1,0 +1,137 @@
+"""``trail-experiment``: run a task x method x seed matrix of `trail-launch` runs, resumably, and report it."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import yaml
+
+from trail.cli.common import Parser, UsageError, add_set_argument
+
+if TYPE_CHECKING:
+    from trail.experiments.spec import ExperimentSpec
+
+PROG = "trail-experiment"
+SPEC_FILE = "experiment.yaml"
+_MATRIX_FLAGS = ("tasks", "methods", "seeds", "budget", "parallel", "backend")
+
+
+def parser() -> argparse.ArgumentParser:
+    parser = Parser(
+        prog=PROG,
+        description="Run every task x method x seed combination as a trail-launch run in DIR/<task>/<method>/seed<k>/, "
+        "then write DIR/report.md (success table, learning curves, discriminator and AES analyses). Re-running the "
+        "same command skips finished runs and resumes unfinished ones.",
+    )
+    parser.add_argument("--spec", metavar="FILE", help="a matrix spec, e.g. configs/experiments/diagnostic.yaml")
+    parser.add_argument("--tasks", metavar="LIST", help="comma-separated tasks, e.g. jaco/lift,jaco/lift_distracted")
+    parser.add_argument("--methods", metavar="LIST", help="comma-separated method configs, e.g. trail,gail,gail_aes")
+    parser.add_argument("--seeds", metavar="N", help="number of seeds (0 .. N-1)")
+    parser.add_argument("--budget", metavar="B", help="per run: 2h, 30m, 600s, 20000steps, or both (20000steps,30m)")
+    parser.add_argument("--parallel", type=int, metavar="K", help="runs at a time (default 1)")
+    parser.add_argument("--backend", choices=("local", "ray"), help="where runs execute (default local)")
+    add_set_argument(parser, "overrides", "a config override for every run, e.g. --set learner.batch_size=64")
+    parser.add_argument("--out", metavar="DIR", help="the experiment directory")
+    parser.add_argument("--report", metavar="DIR", help="only (re)write DIR/report.md from the runs in DIR")
+    parser.add_argument("--dry-run", action="store_true", help="print what each run would do and exit")
+    return parser
+
+
+def _spec_data(args: argparse.Namespace, out: Path) -> tuple[dict[str, Any], list[Path]]:
+    """The matrix as plain data: the spec file (or DIR's stored spec), command-line values on top."""
+    from trail.experiments.spec import read_spec_file
+
+    stored = out / SPEC_FILE
+    dirs: list[Path] = []
+    if args.spec:
+        path = Path(args.spec)
+        data = read_spec_file(path)
+        dirs = [path.parent, path.parent.parent]
+    elif stored.is_file():  # resuming: the stored matrix (flags that change it are refused by _check_stored)
+        data = read_spec_file(stored)
+    else:
+        data = {}
+    for flag in _MATRIX_FLAGS:
+        value = getattr(args, flag)
+        if value is not None:
+            data[flag] = value
+    if args.overrides:
+        data["set"] = [*data.get("set", []), *args.overrides]
+    return data, dirs
+
+
+def _check_stored(out: Path, spec: ExperimentSpec) -> None:
+    """An experiment directory belongs to one matrix: refuse to run a different one in it."""
+    from trail.experiments.spec import build_spec, config_dirs, read_spec_file
+
+    stored = out / SPEC_FILE
+    if not stored.is_file():
+        return
+    old = yaml.safe_load(build_spec(read_spec_file(stored), config_dirs()).to_yaml())
+    new = yaml.safe_load(spec.to_yaml())
+    changed = sorted(key for key in set(old) | set(new) if key != "parallel" and old.get(key) != new.get(key))
+    if changed:
+        raise UsageError(
+            f"{out} holds another experiment ({', '.join(changed)} differ from its {SPEC_FILE}): expected the same "
+            f"matrix (re-run with just --out {out} to resume it) or a new --out directory"
+        )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from trail.experiments.spec import SpecError, build_spec, config_dirs
+
+    try:
+        args = parser().parse_args(argv)
+        if args.report and args.out:
+            raise UsageError("--report and --out exclude each other: expected --report DIR alone, or --out DIR")
+        target = args.report or args.out
+        if not target:
+            raise UsageError("expected --out DIR (the experiment directory), or --report DIR")
+        out = Path(target)
+        if args.report:
+            if not (out / SPEC_FILE).is_file():
+                raise UsageError(f"--report {out}: it holds no {SPEC_FILE}: expected the --out of a trail-experiment")
+            data, dirs = _spec_data(argparse.Namespace(**{**vars(args), "spec": str(out / SPEC_FILE)}), out)
+        else:
+            data, dirs = _spec_data(args, out)
+        spec = build_spec(data, config_dirs(dirs))
+        if spec.backend != "local":
+            raise UsageError(f"--backend {spec.backend}: expected local (the Ray backend is not built yet)")
+        if not args.report:
+            _check_stored(out, spec)
+    except (UsageError, SpecError) as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    from trail.experiments.report import write_report
+
+    if args.report:
+        print(f"wrote {write_report(spec, out)}")
+        return 0
+    from trail.experiments.runner import ExperimentRunner, launch_command, plan_run
+
+    try:
+        plans = [plan_run(spec, run) for run in spec.runs(out)]
+    except SpecError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        for plan in plans:
+            command = "" if plan.action == "skip" else " ".join(launch_command(plan, ("<demos>", "<holdout demos>")))
+            print(f"{plan.run.label}: {plan.action} {command}")
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
+    (out / SPEC_FILE).write_text(spec.to_yaml())
+    runner = ExperimentRunner(spec, out)
+    runner.say(f"{len(plans)} runs in {out}: {', '.join(spec.tasks)} x {', '.join(m.name for m in spec.methods)}"
+               f" x {len(spec.seeds)} seeds, {spec.budget} each, {spec.parallel} at a time")  # fmt: skip
+    code = runner.run(plans)
+    runner.say(f"report: {write_report(spec, out)}")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

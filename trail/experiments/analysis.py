@@ -1,0 +1,211 @@
+"""Numbers an experiment report is made of, read from run directories: pure functions over metrics rows.
+
+Final and best evaluation success per run, the discriminator's score on training vs held-out
+demonstrations over training (paper Figure 10), the actor-early-stopping stop-step distribution, the
+discriminator's accuracies, and how far the expert gets within the first K frames (what a constraining
+set of size K would erase).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trail.metrics import read_metrics
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSummary:
+    """One run's outcome: evaluations, the D(s) gap on held-out demos and AES stops."""
+
+    path: Path
+    evaluations: int
+    final_success: float | None
+    best_success: float | None
+    learner_step: int
+    actor_steps: int
+    d_train: float | None  # mean D(s) on training demos, over the last evaluations
+    d_holdout: float | None
+    d_agent: float | None  # mean D(s) on the evaluator's own (agent) frames: the reward the agent sees
+    accuracy: float | None  # D's expert-vs-agent accuracy on learner batches, over the last rows
+    constraint_accuracy: float | None
+    episodes: int
+    early_stops: int
+    stop_steps: tuple[int, ...]
+    complete: bool
+
+
+def mean_std(values: Iterable[float | None]) -> tuple[float, float, int] | None:
+    """Mean, sample standard deviation (0 for one value) and count of the values that are not None."""
+    kept = [float(v) for v in values if v is not None and not math.isnan(float(v))]
+    if not kept:
+        return None
+    std = float(np.std(kept, ddof=1)) if len(kept) > 1 else 0.0
+    return float(np.mean(kept)), std, len(kept)
+
+
+def _tail_mean(rows: Sequence[dict[str, Any]], key: str, fraction: float = 0.2, least: int = 1) -> float | None:
+    values = [float(row[key]) for row in rows if row.get(key) is not None]
+    if not values:
+        return None
+    count = max(least, math.ceil(len(values) * fraction))
+    return float(np.mean(values[-count:]))
+
+
+def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
+    """A run directory's summary (every field None or 0 when it has not logged that yet)."""
+    path = Path(path)
+    rows = read_metrics(path / "metrics.jsonl") if (path / "metrics.jsonl").is_file() else []
+    evaluations = [row for row in rows if row.get("role") == "evaluator" and row.get("eval_success") is not None]
+    learner = [row for row in rows if row.get("role") == "learner"]
+    successes = [float(row["eval_success"]) for row in evaluations]
+    latest: dict[int, dict[str, Any]] = {}  # actor id -> its latest row
+    retired = {"episodes": 0, "early_stops": 0}  # totals of actors that were restarted (counting from 0 again)
+    stop_steps: list[int] = []
+    for row in rows:
+        if row.get("role") != "actor":
+            continue
+        previous = latest.get(int(row.get("actor_id", 0)))
+        if previous is not None and int(row.get("actor_steps", 0)) < int(previous.get("actor_steps", 0)):
+            for key in retired:
+                retired[key] += int(previous.get(key, 0))
+        latest[int(row.get("actor_id", 0))] = row
+        stop_steps.extend(int(s) for s in row.get("stop_steps") or ())
+    totals = {key: retired[key] + sum(int(row.get(key, 0)) for row in latest.values()) for key in retired}
+    return RunSummary(
+        path=path,
+        evaluations=len(evaluations),
+        final_success=successes[-1] if successes else None,
+        best_success=max(successes) if successes else None,
+        learner_step=int(learner[-1].get("learner_step", 0)) if learner else 0,
+        actor_steps=int(learner[-1].get("actor_steps") or 0) if learner else 0,
+        d_train=_tail_mean(evaluations, "d_train_demos", least=3),
+        d_holdout=_tail_mean(evaluations, "d_holdout_demos", least=3),
+        d_agent=_tail_mean(evaluations, "d_agent", least=3),
+        accuracy=_tail_mean(learner, "accuracy"),
+        constraint_accuracy=_tail_mean(learner, "constraint_accuracy"),
+        episodes=totals["episodes"],
+        early_stops=totals["early_stops"],
+        stop_steps=tuple(stop_steps),
+        complete=complete,
+    )
+
+
+def demo_score_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(learner steps, mean D on training demos, mean D on held-out demos) at each evaluation, or None."""
+    rows = read_metrics(Path(path) / "metrics.jsonl") if (Path(path) / "metrics.jsonl").is_file() else []
+    points = [(float(r.get("learner_step") or 0), float(r["d_train_demos"]), float(r["d_holdout_demos"]))
+              for r in rows if r.get("role") == "evaluator" and r.get("d_train_demos") is not None
+              and r.get("d_holdout_demos") is not None]  # fmt: skip
+    if not points:
+        return None
+    steps, train, holdout = (np.array(column) for column in zip(*points, strict=True))
+    return steps, train, holdout
+
+
+def stop_step_quantiles(stop_steps: Sequence[int]) -> tuple[float, float, float] | None:
+    """25th, 50th and 75th percentile of AES stop steps (None without any early stop)."""
+    if not stop_steps:
+        return None
+    low, mid, high = np.percentile(np.asarray(stop_steps, float), [25, 50, 75])
+    return float(low), float(mid), float(high)
+
+
+@dataclasses.dataclass(frozen=True)
+class ExpertProgress:
+    """How far the demonstrations get within the first frames: approach fraction at each K, first success."""
+
+    episodes: int
+    approach_at: dict[int, float]  # K -> median fraction of the tool's closest approach to the first prop
+    first_success_step: float | None  # median step of the first solved frame
+
+
+def expert_progress(dataset: str | Path, frames: Sequence[int] = (1, 2, 5, 10, 20)) -> ExpertProgress:
+    """From a demo dataset: the median share of the pinch site's approach to the task's first prop made by
+    frame K (0 at the reset frame, 1 at the closest it ever gets), and when the demos first succeed."""
+    from trail.tasks.demos import load_episodes
+
+    fractions: dict[int, list[float]] = {k: [] for k in frames}
+    first: list[int] = []
+    episodes = load_episodes(dataset)
+    for episode in episodes:
+        prop = np.asarray(next(iter(episode.initial_poses.values()))[:3])
+        distance = np.linalg.norm(episode.observations["pinch_site_pos"] - prop, axis=1)
+        approach = distance[0] - distance.min()
+        for k in frames:
+            if k < len(distance) and approach > 1e-6:
+                fractions[k].append(float((distance[0] - distance[: k + 1].min()) / approach))
+        solved = np.flatnonzero(episode.successes)
+        if solved.size:
+            first.append(int(solved[0]))
+    return ExpertProgress(
+        episodes=len(episodes),
+        approach_at={k: float(np.median(v)) for k, v in fractions.items() if v},
+        first_success_step=float(np.median(first)) if first else None,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Reliance:
+    """Mean D(s) on the second half of training demonstrations, as recorded and replayed in the agent's body."""
+
+    recorded: float
+    agent_body: float
+    episodes: int
+
+
+def appearance_reliance(path: str | Path, episodes: int = 10) -> Reliance | None:
+    """How much a run's last discriminator rests on the demonstrations' appearance: each demo is replayed
+    (same reset seed, same actions, so the same physics) in the agent's env, whose body looks different,
+    and both versions are scored. None when demos and agent share one appearance or nothing is saved yet.
+
+    A task-relevant D scores both alike; one that learned "dark arm" scores the replay like an agent.
+    """
+    import torch
+
+    from trail.config import uses_discriminator
+    from trail.learner.checkpoint import latest_checkpoint, load_checkpoint
+    from trail.networks import discriminator_from_config
+    from trail.rundir import RunDir, RunDirError
+    from trail.tasks.demos import load_episodes
+    from trail.tasks.factory import env_from_config
+
+    run = RunDir(path)
+    try:
+        config = run.read_config()
+        demos = run.demo_paths().train
+    except (RunDirError, ValueError):
+        return None
+    checkpoint = latest_checkpoint(run.checkpoints)
+    if not uses_discriminator(config) or not config.replay.demo_variant or checkpoint is None:
+        return None
+    env = env_from_config(config.env, seed=0)
+    discriminator = discriminator_from_config(config, env.observation_space)
+    discriminator.load_state_dict(load_checkpoint(checkpoint)["learner"]["discriminator"])
+    discriminator.eval()
+
+    def score(frames: dict[str, np.ndarray]) -> float:
+        with torch.no_grad():
+            logits = discriminator({key: torch.as_tensor(np.asarray(value)) for key, value in frames.items()})
+        return float(torch.sigmoid(logits).mean())
+
+    recorded, replayed = [], []
+    chosen = load_episodes(demos)[:episodes]
+    try:
+        for episode in chosen:
+            observation, _ = env.reset(seed=episode.seed)
+            frames = [observation]
+            for action in episode.actions:
+                observation, *_ = env.step(action)
+                frames.append(observation)
+            half = len(frames) // 2
+            recorded.append(score({key: value[half:] for key, value in episode.observations.items()}))
+            replayed.append(score({key: np.stack([f[key] for f in frames[half:]]) for key in frames[0]}))
+    finally:
+        env.close()
+    return Reliance(float(np.mean(recorded)), float(np.mean(replayed)), len(chosen))

@@ -1,0 +1,223 @@
+"""Runs an experiment matrix as `trail-launch` child processes, at most `parallel` at a time, resumably.
+
+A run whose run.json says it ended complete (by its budget or target) is skipped; one that stopped
+before (Ctrl-C, a crash, a killed machine) is resumed with what is left of its wall budget; the rest
+start fresh. Demonstrations are recorded once per task variant into ``DIR/demos`` and shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TextIO
+
+from trail.config import Config, ConfigError, load_config
+from trail.experiments.spec import ExperimentSpec, RunSpec, SpecError
+from trail.metrics import MetricsFollower
+from trail.rundir import RunDir
+
+_POLL_SECONDS = 0.5
+_MIN_SECONDS_LEFT = 5.0  # a run with less wall budget left than this counts as finished
+_BAR = 24
+
+
+@dataclasses.dataclass
+class Plan:
+    """What to do with one run now: `start`, `resume` or `skip` (finished), and the wall seconds it has left."""
+
+    run: RunSpec
+    action: str
+    config: Config
+    seconds_left: float | None
+    overrides: list[str]
+
+
+def plan_run(spec: ExperimentSpec, run: RunSpec) -> Plan:
+    """Decide from the run directory whether `run` is finished, to be resumed, or to be started."""
+    overrides = spec.run_overrides(run)
+    try:
+        config = load_config(run.method.config, overrides)
+    except ConfigError as error:
+        raise SpecError(f"{run.label}: {error}") from None
+    rundir = RunDir(run.path)
+    if not rundir.config_file.is_file():
+        return Plan(run, "start", config, spec.budget.wall_seconds, overrides)
+    state = rundir.read_state()
+    end = state.get("end") or {}
+    spent = float(state.get("wall_seconds", 0.0))
+    left = None if spec.budget.wall_seconds is None else spec.budget.wall_seconds - spent
+    steps_done = spec.budget.learner_steps is not None and int(end.get("learner_step", 0)) >= spec.budget.learner_steps
+    if end.get("complete") or steps_done or (left is not None and left < _MIN_SECONDS_LEFT):
+        return Plan(run, "skip", config, left, overrides)
+    return Plan(run, "resume", config, left, overrides)
+
+
+def launch_command(plan: Plan, demos: tuple[str, str | None] | None) -> list[str]:
+    """The `trail-launch` argument list of a plan (the same module the console script runs)."""
+    base = [sys.executable, "-m", "trail.cli.launch"]
+    budget = [f"launch.max_wall_seconds={plan.seconds_left:.1f}"] if plan.seconds_left is not None else []
+    budget += [o for o in plan.overrides if o.startswith("launch.max_learner_steps=")]
+    if plan.action == "resume":
+        return [*base, "--resume", str(plan.run.path), *_sets(budget)]
+    sets = list(plan.overrides)
+    if demos is not None:
+        sets += [f"replay.demos={demos[0]}"] + ([f"replay.holdout_demos={demos[1]}"] if demos[1] else [])
+    force = ["--force"] if plan.run.path.exists() and any(plan.run.path.iterdir()) else []
+    return [*base, "--config", str(plan.run.method.config), "--run-dir", str(plan.run.path), *force, *_sets(sets)]
+
+
+def _sets(overrides: list[str]) -> list[str]:
+    return [arg for override in overrides for arg in ("--set", override)]
+
+
+def shared_demos(config: Config, out: Path, say: Callable[[str], None]) -> tuple[str, str | None] | None:
+    """The demo datasets a new run trains from, recorded once into DIR/demos/<train>+<holdout>/ (None when
+    the config names its own with replay.demos)."""
+    from trail.rundir import ensure_demos
+
+    if config.replay.demos is not None:
+        return None
+    cfg = config.replay
+    folder = out / "demos" / f"{cfg.demo_episodes}+{cfg.holdout_episodes}"
+    paths = ensure_demos(config, RunDir(out), workers=2, say=say, demos_dir=folder)
+    return paths.train, paths.holdout
+
+
+@dataclasses.dataclass
+class _Running:
+    plan: Plan
+    process: subprocess.Popen
+    log: TextIO
+    follower: MetricsFollower
+    started: float
+    step: int = 0
+    success: float | None = None
+    best: float | None = None
+
+
+class ExperimentRunner:
+    """Executes the plans of one matrix; `run()` returns the exit code (0 all finished, 1 a run failed)."""
+
+    def __init__(self, spec: ExperimentSpec, out: Path, stream: TextIO | None = None,
+                 progress_seconds: float = 60.0):  # fmt: skip
+        self.spec, self.out = spec, out
+        self.stream = stream or sys.stdout
+        self.progress_seconds = progress_seconds
+        self.running: list[_Running] = []
+        self.demos: dict[int, tuple[str, str | None] | None] = {}
+        self.failed: list[str] = []
+        self.finished = 0
+        self.interrupts = 0
+        self.start_time = time.monotonic()
+
+    def say(self, message: str) -> None:
+        print(f"[trail-experiment] {message}", file=self.stream, flush=True)
+
+    def run(self, plans: list[Plan]) -> int:
+        todo = [plan for plan in plans if plan.action != "skip"]
+        self.total, self.finished = len(plans), len(plans) - len(todo)
+        for plan in plans:
+            if plan.action == "skip":
+                self.say(f"{plan.run.label}: finished before, skipped")
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            return self._loop(todo)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+    def _loop(self, todo: list[Plan]) -> int:
+        # Every new run's demonstrations first (each dataset once), so no running run waits on a recording.
+        starts = [plan for plan in todo if plan.action == "start"]
+        self.demos = {id(plan): shared_demos(plan.config, self.out, self.say) for plan in starts}
+        reported = time.monotonic()
+        while (todo or self.running) and not (self.interrupts and not self.running):
+            while todo and len(self.running) < self.spec.parallel and not self.interrupts:
+                self._start(todo.pop(0))
+            time.sleep(_POLL_SECONDS)
+            for entry in list(self.running):
+                self._follow(entry)
+                if entry.process.poll() is not None:
+                    self._finish(entry)
+            if time.monotonic() - reported >= self.progress_seconds and self.running:
+                reported = time.monotonic()
+                for entry in self.running:
+                    self.say(self._line(entry))
+                self.say(self.bar())
+        if self.interrupts:
+            self.say(f"interrupted: {len(todo)} runs not started; re-run the same command to resume")
+            return 130
+        if self.failed:
+            self.say(f"{len(self.failed)} runs failed: {', '.join(self.failed)} (logs in {self.out / 'logs'})")
+            return 1
+        return 0
+
+    def _start(self, plan: Plan) -> None:
+        demos = self.demos.get(id(plan))
+        logs = self.out / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        name = f"{plan.run.task.replace('/', '-')}_{plan.run.method.name}_seed{plan.run.seed}.log"
+        log = open(logs / name, "a")  # noqa: SIM115 (closed when the run ends)
+        command = launch_command(plan, demos)
+        log.write(f"$ {' '.join(command)}\n")
+        log.flush()
+        # Its own session: a terminal's Ctrl-C reaches only this process, which stops the runs in order.
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        entry = _Running(plan, process, log, MetricsFollower(plan.run.path / "metrics.jsonl"), time.monotonic())
+        entry.follower.new_rows()  # a resumed run's earlier rows are not this session's progress
+        self.running.append(entry)
+        left = "" if plan.seconds_left is None else f", {plan.seconds_left:.0f} s of budget left"
+        self.say(f"{plan.run.label}: {'resumed' if plan.action == 'resume' else 'started'}{left} ({plan.run.path})")
+
+    def _follow(self, entry: _Running) -> None:
+        for row in entry.follower.new_rows():
+            if row.get("role") == "learner" and row.get("learner_step") is not None:
+                entry.step = int(row["learner_step"])
+            elif row.get("role") == "evaluator" and row.get("eval_success") is not None:
+                entry.success = float(row["eval_success"])
+                entry.best = max(entry.best or 0.0, entry.success)
+
+    def _finish(self, entry: _Running) -> None:
+        self.running.remove(entry)
+        entry.log.close()
+        code = entry.process.returncode
+        end = RunDir(entry.plan.run.path).read_state().get("end") or {}
+        took = time.monotonic() - entry.started
+        if code == 0 and end.get("complete"):
+            self.finished += 1
+            outcome = f"finished in {took:.0f} s ({end.get('reason', '')})"
+        elif self.interrupts:
+            outcome = f"stopped after {took:.0f} s; it resumes on the next run of this command"
+        else:
+            self.failed.append(entry.plan.run.label)
+            outcome = f"failed with exit code {code} after {took:.0f} s (log: {entry.log.name})"
+        self.say(f"{self._line(entry)} — {outcome}")
+        self.say(self.bar())
+
+    def _line(self, entry: _Running) -> str:
+        success = "-" if entry.success is None else f"{entry.success:.2f} (best {entry.best:.2f})"
+        took = time.monotonic() - entry.started
+        return f"{entry.plan.run.label}: step {entry.step}, eval success {success}, {took:.0f} s"
+
+    def bar(self) -> str:
+        done = self.finished + len(self.failed)
+        filled = round(_BAR * done / max(self.total, 1))
+        elapsed = int(time.monotonic() - self.start_time)
+        clock = f"{elapsed // 3600}:{elapsed % 3600 // 60:02d}:{elapsed % 60:02d}"
+        return (f"[{'#' * filled}{'.' * (_BAR - filled)}] {done}/{self.total} runs done"
+                f" ({len(self.failed)} failed), {len(self.running)} running, {clock} elapsed")  # fmt: skip
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.interrupts += 1
+        # The first signal lets every run checkpoint; a second makes each launcher exit at once.
+        for entry in self.running:
+            if entry.process.poll() is None:
+                os.kill(entry.process.pid, signal.SIGINT)
+        if self.interrupts == 1:
+            self.say(f"{signal.Signals(signum).name} received: stopping {len(self.running)} runs (checkpointing)")
