@@ -183,6 +183,11 @@ def plot_curves(
         steps_axes.set_ylim(-0.05, 1.05)
     steps_axes.legend(loc="best", fontsize="small")
     figure.suptitle(f"{', '.join(tasks)} — {name}")
+    save_png(figure, out)
+
+
+def save_png(figure: Any, out: str | Path) -> None:
+    """Write a matplotlib figure as a PNG atomically (a staging file, then a rename): no torn file on a crash."""
     path = Path(out)
     staging = path.with_name(f".{path.stem}.tmp-{os.getpid()}.png")
     try:

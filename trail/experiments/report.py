@@ -26,7 +26,7 @@ from trail.experiments.analysis import (
     summarize_run,
 )
 from trail.experiments.spec import ExperimentSpec, MethodSpec, RunSpec
-from trail.plotting import DPI, PlotError, RunCurve, load_curve, mean_curve, plot_curves
+from trail.plotting import DPI, PlotError, RunCurve, load_curve, mean_curve, plot_curves, save_png
 from trail.rundir import RunDir, RunDirError
 
 PROGRESS_FRAMES = (1, 2, 5, 10, 20)
@@ -184,7 +184,7 @@ def _demo_scores(spec: ExperimentSpec, runs: Sequence[RunSpec], out: Path) -> li
         axes.legend(fontsize="small")
         figure.suptitle(f"{task}: discriminator on training vs held-out demonstrations")
         name = f"demo-scores-{_slug(task)}.png"
-        figure.savefig(out / name, dpi=DPI, format="png")
+        save_png(figure, out / name)
         lines.append(f"![{task}: D on training vs held-out demos]({name})")
     return lines
 
