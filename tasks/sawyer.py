@@ -74,9 +74,10 @@ _FINGER_BASE_Z = 0.094  # gripper frame: coupling + housing length, where the fi
 _FINGERTIP_Z = 0.163  # coupling to fingertip
 _PAD_HALF = (0.004, 0.011, 0.019)  # finger pad: thickness, width, length
 _PAD_FRICTION = (1.5, 0.02, 0.002)  # silicone pads: sliding, torsional, rolling
-# Stiff pad contacts (they dominate the pair through solmix): a 26 g cube squeezed with 20 N by default contact
-# softness at 10 ms steps sinks ~7 mm into each pad; with these, under 1 mm.
-_PAD_CONTACT = {"solimp": (0.99, 0.995, 0.001), "solmix": 100.0}
+# Stiff pad contacts: a 26 g cube squeezed with 20 N by default contact softness at 10 ms steps sinks ~7 mm into
+# each pad; with these, under 1 mm. The higher priority makes a pad's solimp, solref, friction and condim those of
+# every contact it takes part in, whatever the other geom sets (MuJoCo 4.1 removed geom solmix, the old way).
+_PAD_CONTACT = {"solimp": (0.99, 0.995, 0.001), "priority": 1}
 _TCP_Z = _FINGERTIP_Z - 0.018  # tool centre point: between the pads, 1.8 cm above the fingertips
 
 # Cartesian velocity limits an action of magnitude 1 maps to (chosen for 10 Hz teleoperation-like control).

@@ -158,6 +158,31 @@ def test_gripper_opens_85mm_and_squeezes_a_cube():
     assert base.data.qpos[cube + 2] > 0.1  # lifted with the hand
 
 
+def test_pads_squeeze_a_26g_cube_at_20n_sinking_under_1mm_and_holding_still():
+    env, base, obs = _env()
+    model, data = base.model, base.data
+    cube = model.jnt_qposadr[model.joint("red_block_joint").id]
+    assert model.body_subtreemass[model.body("red_block").id] == pytest.approx(0.0256)
+    for _ in range(20):
+        obs, *_ = env.step(_act(linear=(0, 0, np.clip((0.02 - obs["tcp_pos"][2]) / 0.025, -1, 1))))
+    tcp, _ = base.workspace.tcp_pose(model, data)
+    data.qpos[cube : cube + 7] = [tcp[0], tcp[1], 0.02, *yaw_quat(0.0)]
+    pads = {model.geom("sawyer/left_pad").id, model.geom("sawyer/right_pad").id}
+    block = model.body("red_block").id
+    sinks, openings = [], []
+    for step in range(25):
+        obs, *_ = env.step(_act(grip=1.0))
+        contacts = [c for c in data.contact[: data.ncon] if {c.geom1, c.geom2} & pads]
+        on_cube = [c for c in contacts if block in (model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2])]
+        if step >= 10:  # squeezing by now
+            assert obs["hand_grasp"][0] == pytest.approx(20.0, rel=0.02)
+            assert on_cube and all(c.solimp[:3].tolist() == [0.99, 0.995, 0.001] for c in contacts)  # the pad's
+            sinks.append(max(-c.dist for c in on_cube))
+            openings.append(obs["hand_joint_pos"][0])
+    assert 0.0 < max(sinks) <= 0.001
+    assert np.ptp(openings) < 1e-4  # still: no oscillation of the jaws
+
+
 def test_wrist_force_reads_the_gripper_weight():
     _, _, obs = _env()
     assert np.linalg.norm(obs["wrist_force"]) == pytest.approx(0.925 * 9.81, rel=0.05)
