@@ -209,10 +209,11 @@ def dataset_ids(task: str, variant: Mapping[str, Any] | None = None) -> tuple[st
 
 
 def datasets_root(root: Path | str | None = None) -> Path:
-    """`root`, else $MINARI_DATASETS_PATH, else Minari's default `~/.minari/datasets`."""
-    if root is not None:
-        return Path(root)
-    return Path(os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets")
+    """`root`, else $MINARI_DATASETS_PATH, else Minari's default `~/.minari/datasets`; always absolute (Minari's
+    storage joins a relative data path onto the file names it lists, which already carry it)."""
+    if root is None:
+        root = os.environ.get("MINARI_DATASETS_PATH") or Path.home() / ".minari" / "datasets"
+    return Path(root).expanduser().absolute()
 
 
 def check_writable(dataset_id: str, root: Path | str | None = None, force: bool = False) -> Path:
@@ -225,7 +226,7 @@ def check_writable(dataset_id: str, root: Path | str | None = None, force: bool 
 
 def _data_path(dataset: str | Path, root: Path | str | None = None) -> Path:
     """The `data/` folder of a dataset given as a directory (or its `data/` folder) or as an id under the root."""
-    path = Path(dataset).expanduser()
+    path = Path(dataset).expanduser().absolute()
     by_id = datasets_root(root) / str(dataset) / "data"
     for candidate in (path / "data", path, by_id):
         if (candidate / "metadata.json").is_file():

@@ -45,7 +45,8 @@ class RunDir:
     path: Path
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "path", Path(self.path))
+        # Absolute from here on: Minari joins a relative data path twice, and roles may run in another cwd.
+        object.__setattr__(self, "path", Path(self.path).expanduser().absolute())
 
     config_file = property(lambda self: self.path / "config.yaml")
     metrics_file = property(lambda self: self.path / "metrics.jsonl")
@@ -97,6 +98,12 @@ class RunDir:
         if not demos:
             raise RunDirError(f"run directory {self.path} has no demonstrations recorded in run.json")
         return DemoPaths(demos["train"], demos.get("holdout"))
+
+
+def with_demo_paths(config: Config, paths: DemoPaths) -> Config:
+    """`config` naming its demo datasets by the directories `paths` found (absolute), not as the user wrote them."""
+    replay = config.replay.model_copy(update={"demos": paths.train, "holdout_demos": paths.holdout})
+    return config.model_copy(update={"replay": replay})
 
 
 def demo_variant(config: Config) -> dict[str, Any]:

@@ -104,7 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             import ray  # noqa: F401
         except ImportError:
-            print(f"{PROG}: error: --backend ray needs Ray: expected `pip install -e .[ray]`", file=sys.stderr)
+            needs = "expected `pip install -c requirements/constraints.txt -e .[ray]`"
+            print(f"{PROG}: error: --backend ray needs Ray: {needs}", file=sys.stderr)
             return 2
 
     # torch, MuJoCo and Minari load only now, so --help, --print-config and usage errors stay fast.
@@ -112,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from trail.device import resolve_device
     from trail.learner.checkpoint import latest_checkpoint
     from trail.proclog import setup_process_logging
-    from trail.rundir import ensure_demos
+    from trail.rundir import ensure_demos, with_demo_paths
     from trail.status import StatusDisplay
     from trail.tasks.demos import DemoError
 
@@ -122,8 +123,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: learner.{error}", file=sys.stderr)
         return 2
     try:
-        if config.replay.demos is not None:
-            ensure_demos(config, run)  # a named dataset must exist before the run dir is touched
+        if config.replay.demos is not None:  # a named dataset must exist before the run dir is touched
+            config = with_demo_paths(config, ensure_demos(config, run))  # absolute: resumable from any cwd
         run.prepare(resume=args.resume is not None, force=args.force)
     except (RunDirError, DemoError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)

@@ -1,0 +1,72 @@
+"""`trail-launch` as a newcomer runs it: from some working directory, with relative paths, and with no arguments."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from trail.learner.checkpoint import checkpoint_step, list_checkpoints
+from trail.metrics import read_metrics
+from trail.tasks import demos
+
+ROOT = Path(__file__).resolve().parents[2]
+CI = str(ROOT / "configs" / "ci.yaml")
+DEMO_VARIANT = {"image_size": 32}  # configs/ci.yaml's observation: its demos must be recorded the same way
+
+
+def _run(*command: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess:
+    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=os.environ.copy())
+
+
+def _learner_steps(run: Path) -> int:
+    return max((row["learner_step"] for row in read_metrics(run / "metrics.jsonl") if row["role"] == "learner"),
+               default=0)  # fmt: skip
+
+
+def test_relative_out_run_dir_and_demos_work_from_any_working_directory(tmp_path: Path) -> None:
+    cwd = tmp_path / "work"
+    cwd.mkdir()
+    recorded = _run(sys.executable, "-m", "trail.cli.demos", "--task", "jaco/lift", "--episodes", "3", "--holdout",
+                    "2", "--set", "image_size=32", "--out", "demos", cwd=cwd, timeout=240)  # fmt: skip
+    assert recorded.returncode == 0, recorded.stderr[-2000:]
+    train_id, holdout_id = demos.dataset_ids("jaco/lift", DEMO_VARIANT)
+    assert len(demos.load_episodes(cwd / "demos" / train_id)) == 3
+    assert not list((cwd / "demos").rglob(".*.tmp-*"))  # staging renamed into place, nothing joined twice
+
+    launched = _run(
+        sys.executable, "-m", "trail.cli.launch", "--config", CI, "--run-dir", "runs/relative",
+        "--set", f"replay.demos=demos/{train_id}", "--set", f"replay.holdout_demos=demos/{holdout_id}",
+        "--set", "launch.max_learner_steps=10", "--set", "launch.checkpoint_period=10",
+        cwd=cwd, timeout=300,
+    )  # fmt: skip
+    assert launched.returncode == 0, launched.stdout[-2000:] + launched.stderr[-2000:]
+    run = cwd / "runs" / "relative"
+    assert _learner_steps(run) == 10 and [checkpoint_step(p) for p in list_checkpoints(run / "checkpoints")] == [10]
+    # What the run keeps names the datasets by absolute directory, so a resume from elsewhere finds them.
+    state = json.loads((run / "run.json").read_text())
+    assert state["demos"] == {"train": str(cwd / "demos" / train_id), "holdout": str(cwd / "demos" / holdout_id)}
+    config = (run / "config.yaml").read_text()
+    assert f"  demos: {cwd / 'demos' / train_id}\n" in config
+    assert f"  holdout_demos: {cwd / 'demos' / holdout_id}\n" in config
+
+
+@pytest.mark.slow
+def test_plain_trail_launch_records_its_demos_and_trains(tmp_path: Path) -> None:
+    """The README's main command exactly, its 10 minutes shortened: the paper's TRAIL on jaco/lift from pixels."""
+    launched = _run(sys.executable, "-m", "trail.cli.launch", "--set", "launch.max_wall_seconds=150", cwd=tmp_path,
+                    timeout=900)  # fmt: skip
+    assert launched.returncode == 0, launched.stdout[-2000:] + launched.stderr[-2000:]
+    [run] = (tmp_path / "runs").iterdir()  # the default relative run directory, runs/<date>-<time>
+    train_id, holdout_id = demos.dataset_ids("jaco/lift", {"observation": "pixels", "image_size": 64,
+                                                           "episode_length": 200})  # fmt: skip
+    assert len(demos.load_episodes(run / "demos" / train_id)) == 100
+    assert len(demos.load_episodes(run / "demos" / holdout_id)) == 25
+    assert _learner_steps(run) >= 1  # trained: the paper's networks, batch 256
+    assert list_checkpoints(run / "checkpoints")  # and wrote its final checkpoint
+    end = json.loads((run / "run.json").read_text())["end"]
+    assert end["reason"] == "reached launch.max_wall_seconds = 150" and end["code"] == 0
