@@ -49,10 +49,11 @@ COPY --chown=trail:trail learner/ learner/
 COPY --chown=trail:trail replay/ replay/
 COPY --chown=trail:trail tasks/ tasks/
 COPY --chown=trail:trail configs/ configs/
-# ray is pinned here as in pyproject's `ray` extra, so every node of a cluster runs the same Ray: nodes
-# with different Ray versions refuse to join. `./[ray]` is `.[ray]` to pip; hadolint reads the latter
-# as an unpinned package name.
-RUN pip install --no-cache-dir "./[ray]" "ray[default]==2.60.0" \
+COPY --chown=trail:trail requirements/constraints.txt requirements/
+# Everything but torch at the versions CI tested (the lock). ray is pinned here as in pyproject's `ray`
+# extra, so every node of a cluster runs the same Ray: nodes with different Ray versions refuse to join.
+# `./[ray]` is `.[ray]` to pip; hadolint reads the latter as an unpinned package name.
+RUN pip install --no-cache-dir -c requirements/constraints.txt "./[ray]" "ray[default]==2.60.0" \
     && rm -rf build trail.egg-info
 
 # Numeric, so Kubernetes' runAsNonRoot can verify it without reading /etc/passwd.

@@ -152,6 +152,8 @@ def test_image_installs_the_package_with_the_ray_extra_from_every_source_dir():
     copied = {src.rstrip("/") for args in arguments("COPY") for src in args.split()[:-1] if not src.startswith("--")}
     needed = {*pyproject()["tool"]["setuptools"]["package-dir"].values(), "pyproject.toml", "README.md", "configs"}
     assert needed <= copied, f"the Dockerfile does not COPY {sorted(needed - copied)}"
+    # At the locked versions, like every other install.
+    assert "requirements/constraints.txt" in copied and "-c requirements/constraints.txt" in install, install
     assert index_of("WORKDIR") < index_of("COPY")
 
 
