@@ -118,6 +118,10 @@ class Learner:
         logits = self.discriminator(joined, cameras).split(sizes)
         if trail:
             loss, metrics = losses.trail_discriminator_loss(*logits, constraint_loss=dcfg.constraint_loss)
+            if self.reports(self.steps + 1):  # an extra backward pass through D: only for rows that are written
+                metrics["constraint_grad_norm"] = self._gradient_norm(
+                    losses.trail_constraint_term(*logits[2:], dcfg.constraint_loss), self.discriminator.parameters()
+                )
         else:
             loss, metrics = losses.gail_discriminator_loss(*logits)
         if penalised:
@@ -130,6 +134,18 @@ class Learner:
         self.discriminator_optimizer.step()
         metrics["logit_abs_max"] = torch.cat(logits).detach().abs().max()
         return metrics
+
+    def reports(self, step: int) -> bool:
+        """Whether learner step `step` writes its row to metrics.jsonl: the first, every log period, the last."""
+        launch = self.config.launch
+        return step == 1 or step % launch.learner_log_period == 0 or step == launch.max_learner_steps
+
+    @staticmethod
+    def _gradient_norm(term: Tensor, parameters: Any) -> Tensor:
+        """The L2 norm over all `parameters` of the gradient of `term` alone (the graph is kept for the update)."""
+        parameters = [p for p in parameters if p.requires_grad]
+        grads = torch.autograd.grad(term, parameters, retain_graph=True, allow_unused=True)
+        return torch.linalg.vector_norm(torch.stack([g.norm() for g in grads if g is not None]))
 
     @torch.no_grad()
     def constraint_media(self, batch: Batch, count: int = 8) -> dict[str, np.ndarray] | None:

@@ -84,6 +84,7 @@ class LearnerRun:
         if self.params.version() != self.learner.param_version or self.learner.param_version == 0:
             self.loop.publish()
         noted = time.monotonic()
+        active = []  # the TRAIL constraint's indicator on every step since the last row
         while self.learner.steps < launch.max_learner_steps:
             if should_stop():
                 return False
@@ -95,7 +96,12 @@ class LearnerRun:
                     self.log.info("waiting for data at step %d: %s", self.learner.steps, error)
                 continue
             step = self.learner.steps
-            if step == 1 or step % launch.learner_log_period == 0 or step == launch.max_learner_steps:
+            if "constraint_active" in row:
+                active.append(row["constraint_active"])
+            if self.learner.reports(step):
+                if active:
+                    row["constraint_active_share"] = sum(active) / len(active)
+                    active.clear()
                 row["actor_steps"] = self.replay.tables["agent"].traffic()[0]
                 row["replay_size"] = self.replay.size()
                 self.writer.write(row | self._media(step))

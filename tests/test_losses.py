@@ -171,6 +171,20 @@ def test_trail_subtracts_the_constraint_term_when_accuracy_is_at_least_half():
     assert metrics["constraint_active"].item() == 1.0
 
 
+def test_trail_reports_both_sets_mean_logits_and_their_gap():
+    _, metrics = losses.trail_discriminator_loss(
+        torch.tensor([0.5]), torch.tensor([-0.5]), torch.tensor([1.0, 2.0]), torch.tensor([-1.0, -3.0, 1.0])
+    )
+    assert metrics["constraint_expert_logit"].item() == pytest.approx(1.5)
+    assert metrics["constraint_agent_logit"].item() == pytest.approx(-1.0)
+    assert metrics["constraint_logit_gap"].item() == pytest.approx(2.5)
+    # The trivial state: both sets at the bound read accuracy 1/2, active, with no gap.
+    bound = torch.full((4,), -10.0)
+    _, trivial = losses.trail_discriminator_loss(torch.tensor([0.5]), torch.tensor([-0.5]), bound, bound)
+    assert trivial["constraint_accuracy"].item() == 0.5 and trivial["constraint_active"].item() == 1.0
+    assert trivial["constraint_logit_gap"].item() == 0.0
+
+
 @pytest.mark.parametrize(
     ("ce", "ca", "accuracy", "active"),
     [

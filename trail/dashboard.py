@@ -32,7 +32,8 @@ def blueprint() -> rrb.Blueprint:
     discriminator = rrb.Vertical(
         rrb.TimeSeriesView(origin="eval", name="Evaluation return and success"),
         rrb.TimeSeriesView(origin="discriminator/accuracy", name="Discriminator accuracy"),
-        rrb.TimeSeriesView(origin="discriminator/constraint_active", name="TRAIL constraint active"),
+        # Accuracy alone hides the trivial state (both sets at one bound: active, gap ~0, no gradient).
+        rrb.TimeSeriesView(origin="discriminator/constraint", name="TRAIL constraint: active, logits, gradient"),
     )
     episode = rrb.Vertical(
         rrb.Spatial2DView(origin="eval/episode/frames", name="Evaluation episode: frames, D(s), saliency"),

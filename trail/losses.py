@@ -114,22 +114,46 @@ def trail_discriminator_loss(
     swapped: it pushes the same way but is bounded below.
     """
     gail = _gail_terms(expert_logits, agent_logits)
-    accuracy = discriminator_accuracy(constraint_expert_logits, constraint_agent_logits)
-    active = (accuracy >= 0.5).float()
-    if constraint_loss == "reversed":
-        constraint = -_gail_terms(constraint_expert_logits, constraint_agent_logits)
-    elif constraint_loss == "flipped_labels":
-        constraint = _gail_terms(constraint_agent_logits, constraint_expert_logits)
-    else:
-        raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed' or 'flipped_labels'")
-    loss = gail + active * constraint
+    constraint = trail_constraint_term(constraint_expert_logits, constraint_agent_logits, constraint_loss)
+    loss = gail + constraint
     return loss, {
         "discriminator_loss": loss.detach(),
         "gail_loss": gail.detach(),
-        "constraint_active": active,
         **_discriminator_metrics("", expert_logits, agent_logits, discriminator_accuracy(expert_logits, agent_logits)),
-        **_discriminator_metrics("constraint_", constraint_expert_logits, constraint_agent_logits, accuracy),
+        **constraint_metrics(constraint_expert_logits, constraint_agent_logits),
     }
+
+
+def trail_constraint_term(
+    constraint_expert_logits: Tensor,
+    constraint_agent_logits: Tensor,
+    constraint_loss: Literal["reversed", "flipped_labels"] = "reversed",
+) -> Tensor:
+    """TRAIL's constraint as it enters the loss: 1[acc >= 1/2] * (-gail(ce, ca)), or * gail(ca, ce) if flipped."""
+    active = (discriminator_accuracy(constraint_expert_logits, constraint_agent_logits) >= 0.5).float()
+    if constraint_loss == "reversed":
+        return active * -_gail_terms(constraint_expert_logits, constraint_agent_logits)
+    if constraint_loss == "flipped_labels":
+        return active * _gail_terms(constraint_agent_logits, constraint_expert_logits)
+    raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed' or 'flipped_labels'")
+
+
+def constraint_metrics(constraint_expert_logits: Tensor, constraint_agent_logits: Tensor) -> Metrics:
+    """The constraint's state, beyond its accuracy: whether it is active, both sets' mean logits and their gap.
+
+    An accuracy of exactly 1/2 can be the trivial state in which both sets sit at the same bound (gap ~0,
+    active, no gradient), so the logits are reported beside it.
+    """
+    accuracy = discriminator_accuracy(constraint_expert_logits, constraint_agent_logits)
+    with torch.no_grad():
+        expert, agent = constraint_expert_logits.mean(), constraint_agent_logits.mean()
+        return {
+            "constraint_active": (accuracy >= 0.5).float(),
+            "constraint_expert_logit": expert,
+            "constraint_agent_logit": agent,
+            "constraint_logit_gap": expert - agent,
+            **_discriminator_metrics("constraint_", constraint_expert_logits, constraint_agent_logits, accuracy),
+        }
 
 
 def imitation_reward(logits: Tensor) -> Tensor:

@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import torch
 
 from trail.cli.launch import main as launch_main
@@ -96,6 +97,10 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
     assert all(r["param_version"] > 0 for r in actors) and max(r["param_version"] for r in actors) > 1
     assert learner[-1]["learner_step"] == 60 and learner[-1]["param_version"] > 1
     assert all(isinstance(r["learner_step"], int) and isinstance(r["time"], float) for r in learner)
+    # TRAIL's constraint state on every row: the share of steps since the last row it was active, its gradient.
+    assert all(0.0 <= r["constraint_active_share"] <= 1.0 and r["constraint_grad_norm"] >= 0.0 for r in learner)
+    assert all(r["constraint_logit_gap"] == pytest.approx(r["constraint_expert_logit"] - r["constraint_agent_logit"],
+                                                          abs=1e-4) for r in learner)  # fmt: skip
     assert any(r["role"] == "evaluator" and 0.0 <= r["eval_success"] <= 1.0 for r in rows)
     assert [p.name for p in list_checkpoints(run / "checkpoints")] == [f"step-{s:09d}" for s in (20, 40, 60)]
     for name in ("learner", "actor-0", "actor-1", "evaluator"):

@@ -29,7 +29,9 @@ def write_run(path: Path, config_name: str, successes: list[float], gap: float, 
     with MetricsWriter(run.metrics_file) as writer:
         for step in range(10, 20 * len(successes) + 1, 10):
             writer.write({"time": T0 + step, "role": "learner", "learner_step": step, "actor_steps": 50 * step,
-                          "accuracy": 0.9, "constraint_accuracy": 0.5})  # fmt: skip
+                          "accuracy": 0.9, "constraint_accuracy": 0.5, "constraint_active_share": 1.0,
+                          "constraint_logit_gap": 0.01, "constraint_expert_logit": -9.99,
+                          "constraint_agent_logit": -10.0, "constraint_grad_norm": 0.005})  # fmt: skip
         for i, success in enumerate(successes):
             writer.write({"time": T0 + 20 * i + 1, "role": "evaluator", "learner_step": 20 * i,
                           "eval_success": success, "eval_return": 50 * success, "d_train_demos": 0.8,
@@ -84,7 +86,10 @@ def test_the_report_tables_mean_and_std_over_seeds_with_figures(tmp_path, demos)
     std = np.std([0.8, 1.0], ddof=1)
     assert f"| jaco/reach | trail | 0.90 ± {std:.2f} (n=2) | 0.90 ± {std:.2f} (n=2) | 60 | 3000 | 2/2 |" in report
     assert "| jaco/reach | gail_aes | 0.20 ± 0.14 (n=2) |" in report
-    assert "| jaco/reach | trail | 0.90 ± 0.00 (n=2) | 0.50 ± 0.00 (n=2) | 0.800 ± 0.000 (n=2) | 0.780" in report
+    assert "| jaco/reach | trail | 0.90 ± 0.00 (n=2) | 0.800 ± 0.000 (n=2) | 0.780" in report
+    # The trivial state, spelled out: accuracy ½, active on every step, no gap, both sets at the bound.
+    assert ("| jaco/reach | trail | 0.500 ± 0.000 (n=2) | 1.000 ± 0.000 (n=2) | 0.010 ± 0.000 (n=2) "
+            "| -9.990 ± 0.000 (n=2) | -10.000 ± 0.000 (n=2) | 0.005 ± 0.000 (n=2) |") in report  # fmt: skip
     assert "| 0.400 ± 0.000 (n=2) |" in report  # gail_aes's train - held-out gap
     quartiles = " / ".join(f"{q:.0f}" for q in np.percentile([10, 11, 12, 40] * 2, [25, 50, 75]))
     assert f"| jaco/reach | trail | 14 | 57% | {quartiles} | 10–40 |" in report  # 8 of 14 episodes ended by AES

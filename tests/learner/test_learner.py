@@ -66,6 +66,29 @@ def test_steps_on_a_fixed_batch_reduce_critic_loss_and_separate_expert_from_agen
     assert scores[:32].mean() > 0.8 and scores[32:].mean() < 0.2
 
 
+def test_trail_reports_its_constraint_gradient_on_the_rows_it_writes_and_only_there():
+    config = small_config("trail", launch={"learner_log_period": 3, "max_learner_steps": 7})
+    learner, data = pixel_setup(config)
+    assert [step for step in range(1, 10) if learner.reports(step)] == [1, 3, 6, 7, 9]
+    reported = [learner.step(data.batch()).metrics for _ in range(4)]
+    assert ["constraint_grad_norm" in m for m in reported] == [True, False, True, False]
+    for metrics in reported:
+        gap = metrics["constraint_expert_logit"] - metrics["constraint_agent_logit"]
+        assert metrics["constraint_logit_gap"] == pytest.approx(gap, abs=1e-5)
+        if "constraint_grad_norm" in metrics:  # zero exactly when the term is off
+            assert (metrics["constraint_grad_norm"] > 0) == (metrics["constraint_active"] == 1.0)
+
+
+def test_the_gradient_norm_is_of_the_term_alone_over_every_parameter():
+    first, second = torch.nn.Parameter(torch.tensor([1.0, 2.0])), torch.nn.Parameter(torch.tensor([3.0]))
+    x, y = torch.tensor([3.0, 4.0]), torch.tensor([12.0])
+    term = (first * x).sum() + (second * y).sum()
+    # d term / d first = x, d term / d second = y: the norm of (3, 4, 12) is 13.
+    assert Learner._gradient_norm(term, [first, second]).item() == pytest.approx(13.0)
+    term.backward()  # the graph is still there for the update
+    assert first.grad.tolist() == [3.0, 4.0]
+
+
 def test_target_networks_copy_the_online_networks_every_period():
     config = small_config("d4pgfd", learner={"target_update_period": 3})
     learner, data = pixel_setup(config)
@@ -199,8 +222,9 @@ def stability_run(steps: int, **discriminator) -> dict[str, float]:
     return result
 
 
-def test_default_trail_holds_the_constraint_at_half_with_bounded_logits_for_2000_steps():
-    # Default: reversed loss with logits softly bounded at 10. Measured: mean |accuracy - 1/2| 0.006.
+def test_default_trail_stays_bounded_with_constraint_accuracy_near_half_for_2000_steps():
+    # Default: reversed loss with logits softly bounded at 10. Measured: mean |accuracy - 1/2| 0.006, which here is
+    # the trivial state (both sets at the bound), not a binding constraint: this pins stability only.
     result = stability_run(2000)
     assert result["logit_abs_max"] <= 10.0
     assert result["mean_accuracy_gap"] < 0.05

@@ -34,10 +34,21 @@ class RunSummary:
     d_agent: float | None  # mean D(s) on the evaluator's own (agent) frames: the reward the agent sees
     accuracy: float | None  # D's expert-vs-agent accuracy on learner batches, over the last rows
     constraint_accuracy: float | None
+    # The constraint's state (TRAIL), whose accuracy alone can read 1/2 in the trivial state: the share of learner
+    # steps it was active, the expert set's mean logit minus the agent set's, both means, its gradient's norm.
+    constraint_active_share: float | None
+    constraint_logit_gap: float | None
+    constraint_expert_logit: float | None
+    constraint_agent_logit: float | None
+    constraint_grad_norm: float | None
     episodes: int
     early_stops: int
     stop_steps: tuple[int, ...]
     complete: bool
+
+
+CONSTRAINT_STATE = ("constraint_active_share", "constraint_logit_gap", "constraint_expert_logit",
+                    "constraint_agent_logit", "constraint_grad_norm")  # fmt: skip
 
 
 def mean_std(values: Iterable[float | None]) -> tuple[float, float, int] | None:
@@ -89,6 +100,7 @@ def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
         d_agent=_tail_mean(evaluations, "d_agent", least=3),
         accuracy=_tail_mean(learner, "accuracy"),
         constraint_accuracy=_tail_mean(learner, "constraint_accuracy"),
+        **{key: _tail_mean(learner, key) for key in CONSTRAINT_STATE},
         episodes=totals["episodes"],
         early_stops=totals["early_stops"],
         stop_steps=tuple(stop_steps),

@@ -17,6 +17,7 @@ import numpy as np
 
 from trail.config import ConfigError, load_config, uses_discriminator
 from trail.experiments.analysis import (
+    CONSTRAINT_STATE,
     RunSummary,
     appearance_reliance,
     demo_score_curve,
@@ -86,19 +87,32 @@ def _success_table(spec: ExperimentSpec, groups: dict[tuple[str, str], list[RunS
 
 
 def _discriminator_table(groups: dict[tuple[str, str], list[RunSummary]]) -> list[str]:
-    lines = ["| task | method | D accuracy (expert vs agent) | constraining-set accuracy | D on train demos "
+    lines = ["| task | method | D accuracy (expert vs agent) | D on train demos "
              "| D on held-out demos | gap (train − held-out) | D on agent frames |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
     for (task, method), runs in groups.items():
         if not any(r.d_train is not None for r in runs):
             continue
         gaps = [None if r.d_train is None or r.d_holdout is None else r.d_train - r.d_holdout for r in runs]
         lines.append(
             f"| {task} | {method} | {_cell(mean_std(r.accuracy for r in runs))} "
-            f"| {_cell(mean_std(r.constraint_accuracy for r in runs))} | {_cell(mean_std(r.d_train for r in runs), 3)} "
+            f"| {_cell(mean_std(r.d_train for r in runs), 3)} "
             f"| {_cell(mean_std(r.d_holdout for r in runs), 3)} | {_cell(mean_std(gaps), 3)} "
             f"| {_cell(mean_std(r.d_agent for r in runs), 4)} |"
         )
+    return lines if len(lines) > 2 else []
+
+
+def _constraint_table(groups: dict[tuple[str, str], list[RunSummary]]) -> list[str]:
+    lines = ["| task | method | constraining-set accuracy | share of steps active | logit gap (expert − agent set) "
+             "| expert set's mean logit | agent set's mean logit | gradient norm on D |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for (task, method), runs in groups.items():
+        if not any(r.constraint_active_share is not None for r in runs):
+            continue
+        cells = [mean_std(r.constraint_accuracy for r in runs), mean_std(r.constraint_active_share for r in runs),
+                 *(mean_std(getattr(r, key) for r in runs) for key in CONSTRAINT_STATE[1:])]  # fmt: skip
+        lines.append(f"| {task} | {method} | " + " | ".join(_cell(cell, 3) for cell in cells) + " |")
     return lines if len(lines) > 2 else []
 
 
@@ -275,6 +289,11 @@ def write_report(spec: ExperimentSpec, out: Path) -> Path:
          "(at least 3); D on agent frames is the evaluator's episodes, the reward the agent's behaviour earns. "
          "A D that rewards the task scores held-out demos like training ones (gap near 0).",
          [*_discriminator_table(groups), "", *_demo_scores(spec, runs, out)]),
+        ("## The TRAIL constraint's state",
+         "Means over the last 20% of learner rows. An accuracy of ½ is no evidence on its own that the constraint "
+         "binds: with both sets at one bound it reads ½, counts as violated (active on every step), and has a gap "
+         "near 0 and almost no gradient. A constraint that binds is active on part of the steps and moves D.",
+         _constraint_table(groups)),
         ("## Does D use the appearance?",
          "Mean D(s) of the last checkpoint on the second half of 10 training demonstrations, as recorded and "
          "replayed (same seed, same actions, so the same physics) in the agent's env, whose body looks different. "
