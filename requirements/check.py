@@ -1,8 +1,8 @@
 """Print what this environment has installed, as `pip freeze` would, and fail unless it is the locked set.
 
 Every installed distribution must be in requirements/constraints.txt at exactly its locked version. Three are
-not locked there: the installer (pip), this project (trail) and torch, which the install commands pin on their
-own (`pip install torch==...`, the CPU build first); a local build label such as `+cpu` is allowed on torch.
+not locked there and not checked here: the installer (pip), this project (trail) and torch, which the install
+commands pin on their own (`pip install torch==...`, the CPU build first).
 Run with the environment's own Python: `python requirements/check.py`.
 """
 
