@@ -40,7 +40,10 @@ class LearnerLoop:
         result = self.learner.step(sampled.batch)
         if result.priorities is not None:
             self.replay.update_priorities(sampled.keys, result.priorities)
-        if self.learner.steps % self.config.learner.publish_period == 0:
+        # Step 1 fixes the feature standardisation (Learner._fit_features): publish it at once, so actors stop
+        # acting and scoring on raw features after one update instead of after a whole publish period.
+        fitted = self.learner.steps == 1 and self.config.learner.standardize_features
+        if fitted or self.learner.steps % self.config.learner.publish_period == 0:
             self.publish()
         return {
             **result.metrics,

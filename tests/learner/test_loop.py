@@ -13,6 +13,8 @@ from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
 from trail.params import SharedParameters
 from trail.replay import LocalReplay
+from trail.replay.sampler import SampledBatch
+from trail.synthetic import features_spaces, spurious_feature_batch
 from trail.tasks.demos import record_episode
 from trail.tasks.factory import env_from_config
 
@@ -54,7 +56,7 @@ def test_two_actors_and_the_learner_loop_train_on_the_reach_task():
         actor.join(60)
     assert [a.exitcode for a in actors] == [0, 0]
     assert [row["learner_step"] for row in rows] == list(range(1, 26))
-    assert all(np.isfinite(row["critic_loss"]) for row in rows) and rows[-1]["param_version"] == 7  # 2 + 25 / 5
+    assert all(np.isfinite(row["critic_loss"]) for row in rows) and rows[-1]["param_version"] == 8  # 2, step 1, 25 / 5
     assert all(row["actor_steps"] > 0 and row["param_version"] >= 2 for row in actor_rows)
     assert max(row["param_version"] for row in actor_rows) >= 3  # picked up during the run (one may be starved)
     after = learner.networks.policy.state_dict()
@@ -68,3 +70,43 @@ def test_two_actors_and_the_learner_loop_train_on_the_reach_task():
     assert 4.0 * inserted - sampled <= 4.0 * 100 + replay.rate.error + 4.0 * 10 * len(actors)
     replay.close()
     params.close()
+
+
+class _SyntheticReplay:
+    """Hands out synthetic feature batches (the loop's replay client, without actors)."""
+
+    def __init__(self) -> None:
+        self.generator = torch.Generator().manual_seed(0)
+
+    def sample(self, batch_size: int, constraint_size: int, timeout: float | None = None) -> SampledBatch:
+        batch = spurious_feature_batch(batch_size, batch_size // 4, constraint_size, self.generator)
+        batch.observation["features"].mul_(40.0).add_(5.0)  # raw scale: a force sensor's newtons
+        return SampledBatch(batch, keys=None)
+
+    def update_priorities(self, keys: object, priorities: np.ndarray) -> None:
+        return None
+
+
+def test_the_first_update_publishes_the_fitted_feature_standardisation():
+    config = validate_config(
+        {"learner": {"method": "gail", "device": "cpu", "batch_size": 32, "policy_hidden_sizes": [16],
+                     "critic_hidden_sizes": [16], "publish_period": 10}, "replay": {"constraint_batch_size": 0}}
+    )  # fmt: skip
+    observation_space, action_space = features_spaces(8)
+    learner = Learner(config, observation_space, action_space)
+    params = SharedParameters.create(learner.export_params())
+    try:
+        template = learner.export_params()  # before any update: the standardisation is the identity
+        assert torch.equal(template["encoder"]["feature_std"], torch.ones(8))
+        loop = LearnerLoop(config, learner, _SyntheticReplay(), params)
+        rows = loop.run(max_steps=3)
+        next(rows)  # publishes the unfitted parameters for the actors to start with, then takes step 1
+        fitted = params.fetch()
+        assert fitted is not None and fitted["learner_step"] == 1
+        std = fitted["encoder"]["feature_std"]
+        assert std[3:].min() > 10.0  # the noise features' scale (x40), not the initial 1
+        assert torch.equal(fitted["discriminator"]["encoder.feature_std"], std)
+        list(rows)
+        assert params.fetch(newer_than=fitted["version"]) is None  # steps 2 and 3: not due
+    finally:
+        params.close()
