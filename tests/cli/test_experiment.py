@@ -94,3 +94,11 @@ def test_a_matrix_cell_runs_resumes_after_ctrl_c_is_skipped_when_done_and_is_rep
 def _rows(run: Path, role: str) -> list[dict]:
     path = run / "metrics.jsonl"
     return read_metrics(path, role) if path.is_file() else []
+
+
+def test_set_flags_go_after_a_specs_config_sections(tmp_path, capsys):
+    spec = write_spec(tmp_path / "s.yaml", set={"replay": {"demo_episodes": 5, "n_step": 5}})
+    code = main(["--spec", str(spec), "--out", str(tmp_path / "o"), "--set", "replay.demo_episodes=10", "--dry-run"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "--set replay.demo_episodes=5 --set replay.n_step=5 --set replay.demo_episodes=10" in out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -80,12 +81,23 @@ def test_the_report_tables_mean_and_std_over_seeds_with_figures(tmp_path, demos)
     final = {("trail", 0): 0.8, ("trail", 1): 1.0, ("gail_aes", 0): 0.1, ("gail_aes", 1): 0.3}
     for run in spec.runs(tmp_path):
         gap = 0.02 if run.method.name == "trail" else 0.4
-        successes = [0.0, 0.5, final[(run.method.name, run.seed)]]
+        successes = [0.0, 0.5, final[(run.method.name, run.seed)], final[(run.method.name, run.seed)]]
         write_run(run.path, f"{run.method.name}.yaml", successes, gap, stops=[10, 11, 12, 40], demos=demos)
     report = write_report(spec, tmp_path).read_text()
-    std = np.std([0.8, 1.0], ddof=1)
-    assert f"| jaco/reach | trail | 0.90 ± {std:.2f} (n=2) | 0.90 ± {std:.2f} (n=2) | 60 | 3000 | 2/2 |" in report
-    assert "| jaco/reach | gail_aes | 0.20 ± 0.14 (n=2) |" in report
+    # Final success is the mean of the last 3 evaluations: (0.5 + 0.8 + 0.8) / 3 = 0.7 and 2.5 / 3 for trail.
+    final_means = {(method, seed): (0.5 + 2 * value) / 3 for (method, seed), value in final.items()}
+    trail = mean_std(final_means["trail", seed] for seed in (0, 1))
+    best_std = np.std([0.8, 1.0], ddof=1)
+    best = f"0.90 ± {best_std:.2f} (n=2)"
+    assert f"| jaco/reach | trail | {trail[0]:.2f} ± {trail[1]:.2f} (n=2) | {best} | 80 | 4000 | 2/2 |" in report
+    gail = mean_std(final_means["gail_aes", seed] for seed in (0, 1))
+    assert f"| jaco/reach | gail_aes | {gail[0]:.2f} ± {gail[1]:.2f} (n=2) |" in report
+    figures = json.loads((tmp_path / "report.json").read_text())
+    seeds = figures["tasks"]["jaco/reach"]["trail"]["seeds"]
+    assert [s["seed"] for s in seeds] == [0, 1]
+    assert [s["final_success"] for s in seeds] == pytest.approx([0.7, 2.5 / 3])
+    assert [s["best_success"] for s in seeds] == pytest.approx([0.8, 1.0])
+    assert all(s["reliance_ratio"] is None for s in seeds)  # one body for demos and agent: nothing to compare
     assert "| jaco/reach | trail | 0.90 ± 0.00 (n=2) | 0.800 ± 0.000 (n=2) | 0.780" in report
     # The trivial state, spelled out: accuracy ½, active on every step, no gap, both sets at the bound.
     assert ("| jaco/reach | trail | 0.500 ± 0.000 (n=2) | 1.000 ± 0.000 (n=2) | 0.010 ± 0.000 (n=2) "
@@ -146,3 +158,7 @@ def test_appearance_reliance_replays_demos_in_the_agent_body(tmp_path, uses_bit,
     reliance = appearance_reliance(run.path)
     assert reliance is not None and reliance.episodes == 2
     assert reliance.recorded - reliance.agent_body == pytest.approx(expected_gap, abs=0.08)
+    # A demo variant that names the agent's own appearance leaves nothing to compare.
+    run.write_config(config.model_copy(update={"replay": config.replay.model_copy(
+        update={"demo_variant": {"appearance": "agent"}})}))  # fmt: skip
+    assert appearance_reliance(run.path) is None

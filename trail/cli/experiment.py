@@ -43,7 +43,7 @@ def parser() -> argparse.ArgumentParser:
 
 def _spec_data(args: argparse.Namespace, out: Path) -> tuple[dict[str, Any], list[Path]]:
     """The matrix as plain data: the spec file (or DIR's stored spec), command-line values on top."""
-    from trail.experiments.spec import read_spec_file
+    from trail.experiments.spec import flatten_sections, read_spec_file
 
     stored = out / SPEC_FILE
     dirs: list[Path] = []
@@ -60,7 +60,10 @@ def _spec_data(args: argparse.Namespace, out: Path) -> tuple[dict[str, Any], lis
         if value is not None:
             data[flag] = value
     if args.overrides:
-        data["set"] = [*data.get("set", []), *args.overrides]
+        spec_set = data.get("set") or []
+        if isinstance(spec_set, dict):  # a spec's config sections: as section.key=value, so the flags go after
+            spec_set = flatten_sections(spec_set)
+        data["set"] = [*spec_set, *args.overrides]
     return data, dirs
 
 

@@ -25,7 +25,7 @@ class RunSummary:
 
     path: Path
     evaluations: int
-    final_success: float | None
+    final_success: float | None  # mean of the last 3 evaluations (of all while a run has fewer)
     best_success: float | None
     learner_step: int
     actor_steps: int
@@ -91,7 +91,7 @@ def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
     return RunSummary(
         path=path,
         evaluations=len(evaluations),
-        final_success=successes[-1] if successes else None,
+        final_success=float(np.mean(successes[-3:])) if successes else None,
         best_success=max(successes) if successes else None,
         learner_step=int(learner[-1].get("learner_step", 0)) if learner else 0,
         actor_steps=int(learner[-1].get("actor_steps") or 0) if learner else 0,
@@ -196,7 +196,8 @@ def appearance_reliance(path: str | Path, episodes: int = 10) -> Reliance | None
     except (RunDirError, ValueError):
         return None
     checkpoint = latest_checkpoint(run.checkpoints)
-    if not uses_discriminator(config) or not config.replay.demo_variant or checkpoint is None:
+    demo_variant = {**config.env.variant, **config.replay.demo_variant}
+    if not uses_discriminator(config) or demo_variant == config.env.variant or checkpoint is None:
         return None
     env = env_from_config(config.env, seed=0)
     discriminator = discriminator_from_config(config, env.observation_space)

@@ -1,4 +1,5 @@
-"""``DIR/report.md`` of an experiment: success table, learning curves, discriminator and AES analyses.
+"""``DIR/report.md`` of an experiment: success table, learning curves, discriminator and AES analyses;
+``DIR/report.json`` holds the per-seed figures for scripts.
 
 Everything is read back from the run directories, so a report can be written at any time (also while
 runs are unfinished: those cells say so) and rewritten after more runs finish.
@@ -7,17 +8,20 @@ runs are unfinished: those cells say so) and rewritten after more runs finish.
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import platform
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from trail.config import ConfigError, load_config, uses_discriminator
 from trail.experiments.analysis import (
     CONSTRAINT_STATE,
+    Reliance,
     RunSummary,
     appearance_reliance,
     demo_score_curve,
@@ -116,14 +120,13 @@ def _constraint_table(groups: dict[tuple[str, str], list[RunSummary]]) -> list[s
     return lines if len(lines) > 2 else []
 
 
-def _reliance_table(spec: ExperimentSpec, runs: Sequence[RunSpec]) -> list[str]:
+def _reliance_table(spec: ExperimentSpec, reliance: dict[RunSpec, Reliance | None]) -> list[str]:
     """D on demonstrations as recorded vs replayed in the agent's body (only when the two bodies differ)."""
     lines = ["| task | method | D on demos, as recorded | D on the same demos in the agent's body |",
              "|---|---|---|---|"]  # fmt: skip
     for task in spec.tasks:
         for method in spec.methods:
-            found = [appearance_reliance(r.path) for r in runs if r.task == task and r.method == method]
-            found = [f for f in found if f is not None]
+            found = [f for r, f in reliance.items() if r.task == task and r.method == method and f is not None]
             if found:
                 recorded = _cell(mean_std(f.recorded for f in found), 3)
                 lines.append(
@@ -234,9 +237,11 @@ def _method_traits(spec: ExperimentSpec, method: MethodSpec) -> tuple[str, str]:
         return "?", "?"
     d, replay = config.discriminator, config.replay
     bound = "unbounded" if d.logit_bound is None else f"logit bound {d.logit_bound:g}"
+    if d.logit_penalty > 0:
+        bound += f", logit penalty {d.logit_penalty:g}"
     if config.learner.method == "trail":
         sets = f"K = {replay.constraint_frames} ({replay.constraint_source})"
-        what = f"TRAIL, {d.constraint_loss} constraint, {bound}, {sets}"
+        what = f"TRAIL, {d.constraint_loss} constraint on {d.constraint_rule.replace('_', ' ')}, {bound}, {sets}"
     elif uses_discriminator(config):
         what = f"GAIL, {bound}"
     else:
@@ -258,11 +263,37 @@ def _methods(spec: ExperimentSpec) -> list[str]:
     return lines
 
 
+def report_figures(
+    spec: ExperimentSpec,
+    runs: Sequence[RunSpec],
+    summaries: dict[RunSpec, RunSummary],
+    reliance: dict[RunSpec, Reliance | None],
+) -> dict[str, Any]:
+    """report.json's content: per task and method, each seed's `final_success` (the mean of its last 3
+    evaluations), `best_success` and `reliance_ratio` (D on demos in the agent's body / as recorded; null
+    when the bodies do not differ or there is no checkpoint yet), for every run that has started."""
+    tasks: dict[str, dict[str, Any]] = {}
+    for task in spec.tasks:
+        for method in spec.methods:
+            seeds = []
+            for run in (r for r in runs if r.task == task and r.method == method and r in summaries):
+                summary, found = summaries[run], reliance.get(run)
+                ratio = None if found is None else found.agent_body / max(found.recorded, 1e-12)
+                seeds.append({"seed": run.seed, "final_success": summary.final_success,
+                              "best_success": summary.best_success, "reliance_ratio": ratio,
+                              "evaluations": summary.evaluations, "learner_step": summary.learner_step,
+                              "complete": summary.complete})  # fmt: skip
+            tasks.setdefault(task, {})[method.name] = {"seeds": seeds}
+    return {"tasks": tasks}
+
+
 def write_report(spec: ExperimentSpec, out: Path) -> Path:
-    """Write DIR/report.md (and its PNGs) from whatever the runs have logged so far; returns its path."""
+    """Write DIR/report.md (and its PNGs) and DIR/report.json from whatever the runs have logged so far;
+    returns report.md's path."""
     runs = spec.runs(out)
     summaries = _summaries(runs)
     groups = _group(spec, summaries)
+    reliance = {run: appearance_reliance(run.path) for run in runs if run in summaries}
     shared = ", ".join(f"`{o}`" for o in spec.overrides) or "–"
     parts = [
         f"# Experiment report: {out.name}",
@@ -277,7 +308,7 @@ def write_report(spec: ExperimentSpec, out: Path) -> Path:
         "",
         "## Evaluation success",
         "",
-        "Final: the last evaluation of each run; best: its best evaluation. Mean ± sample std over seeds.",
+        "Final: the mean of each run's last 3 evaluations; best: its best evaluation. Mean ± sample std over seeds.",
         "",
         *_success_table(spec, groups),
         "",
@@ -297,7 +328,7 @@ def write_report(spec: ExperimentSpec, out: Path) -> Path:
         ("## Does D use the appearance?",
          "Mean D(s) of the last checkpoint on the second half of 10 training demonstrations, as recorded and "
          "replayed (same seed, same actions, so the same physics) in the agent's env, whose body looks different. "
-         "A D that rewards the task scores both alike.", _reliance_table(spec, runs)),
+         "A D that rewards the task scores both alike.", _reliance_table(spec, reliance)),
         ("## Actor early stopping", "Share of actor episodes AES ended, and the step they ended at (all seeds).",
          _aes_table(groups)),
         ("## Expert progress within the first K frames",
@@ -307,8 +338,13 @@ def write_report(spec: ExperimentSpec, out: Path) -> Path:
     for title, intro, body in sections:
         if any(body):
             parts += ["", title, "", intro, "", *body]
+    _write_atomically(out / "report.json", json.dumps(report_figures(spec, runs, summaries, reliance), indent=2) + "\n")
     path = out / "report.md"
-    staging = path.with_name(f".report.md.tmp-{os.getpid()}")
-    staging.write_text("\n".join(parts).replace("\n\n\n", "\n\n") + "\n")
-    os.replace(staging, path)
+    _write_atomically(path, "\n".join(parts).replace("\n\n\n", "\n\n") + "\n")
     return path
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    staging = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    staging.write_text(text)
+    os.replace(staging, path)
