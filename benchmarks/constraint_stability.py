@@ -17,19 +17,22 @@ import torch
 from trail.config import validate_config
 from trail.learner.diagnostics import spurious_feature_run
 
+# Every TRAIL variant states its whole constraint on top of the paper's literal form.
+_LITERAL = {"constraint_loss": "reversed", "constraint_rule": "accuracy", "logit_bound": None, "logit_penalty": 0.0}
+_DEFAULT = {"constraint_rule": "score_gap", "logit_penalty": 1e-3}
+_TRAIL_VARIANTS: dict[str, dict] = {
+    "trail reversed (paper)": {},
+    "trail reversed + logit_bound 10 (earlier default)": {"logit_bound": 10.0},
+    "trail flipped_labels": {"constraint_loss": "flipped_labels"},
+    "trail flipped_labels + logit_bound 10": {"constraint_loss": "flipped_labels", "logit_bound": 10.0},
+    "trail flipped_labels + gradient_penalty 1": {"constraint_loss": "flipped_labels", "gradient_penalty": 1.0},
+    "trail reversed + logit_penalty 1e-3": {"logit_penalty": 1e-3},
+    "trail reversed, score_gap rule + logit_bound 10": {"constraint_rule": "score_gap", "logit_bound": 10.0},
+    "trail reversed, score_gap rule + logit_penalty 1e-3 (default)": _DEFAULT,
+}
 VARIANTS: dict[str, dict] = {
-    "gail": {"learner": {"method": "gail"}, "discriminator": {"logit_bound": None}},
-    "trail reversed (paper)": {"discriminator": {"constraint_loss": "reversed", "logit_bound": None}},
-    "trail reversed + logit_bound 10 (default)": {
-        "discriminator": {"constraint_loss": "reversed", "logit_bound": 10.0}
-    },
-    "trail flipped_labels": {"discriminator": {"constraint_loss": "flipped_labels", "logit_bound": None}},
-    "trail flipped_labels + logit_bound 10": {
-        "discriminator": {"constraint_loss": "flipped_labels", "logit_bound": 10.0}
-    },
-    "trail flipped_labels + gradient_penalty 1": {
-        "discriminator": {"constraint_loss": "flipped_labels", "logit_bound": None, "gradient_penalty": 1.0}
-    },
+    "gail": {"learner": {"method": "gail"}, "discriminator": {"logit_bound": None, "logit_penalty": 0.0}},
+    **{name: {"discriminator": {**_LITERAL, **change}} for name, change in _TRAIL_VARIANTS.items()},
 }
 
 
@@ -61,7 +64,7 @@ def main() -> None:
     torch.set_num_threads(1)
     print(f"{args.steps} learner steps, {args.seeds} seeds, features (8-d), batch 32 (8 demos), constraint sets 16")
     header = (
-        f"{'variant':44} {'max|logit|':>11} {'acc gap':>8} {'reward':>8} {'D(goal)':>8} {'D(bit)':>8} {'D(agent)':>8}"
+        f"{'variant':62} {'max|logit|':>11} {'acc gap':>8} {'reward':>8} {'D(goal)':>8} {'D(bit)':>8} {'D(agent)':>8}"
     )
     for goal_fraction in (0.0, 0.5):
         print(f"\ngoal_fraction = {goal_fraction} (share of expert frames showing the task-relevant goal cue)")
@@ -74,7 +77,7 @@ def main() -> None:
                 return sum(run.get(key, float("nan")) for run in runs) / len(runs)
 
             print(
-                f"{name:44} {max(r['logit_abs_max'] for r in runs):11.4g} {mean('mean_accuracy_gap'):8.3f}"
+                f"{name:62} {max(r['logit_abs_max'] for r in runs):11.4g} {mean('mean_accuracy_gap'):8.3f}"
                 f" {mean('reward_mean'):8.3g} {mean('probe_goal_score'):8.3f} {mean('probe_bit_score'):8.3f}"
                 f" {mean('probe_agent_score'):8.3f}"
                 f"   ({time.monotonic() - start:.0f}s)",

@@ -12,10 +12,10 @@ import torch
 from torch import Tensor
 
 from trail import losses
-from trail.augment import augment_cameras
 from trail.batch import Batch, flatten_steps, take
 from trail.config import Config, uses_discriminator
 from trail.device import resolve_device
+from trail.learner.discriminator import discriminator_step
 from trail.media import CONSTRAINT_SETS
 from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 
@@ -101,51 +101,21 @@ class Learner:
 
     def _update_discriminator(self, batch: Batch) -> dict[str, Tensor]:
         assert self.discriminator is not None
-        dcfg = self.config.discriminator
         sets = [take(batch.observation, batch.is_demo), take(batch.observation, ~batch.is_demo)]
-        trail = self.method == "trail"
-        if trail:
+        if self.method == "trail":
             if batch.constraint_expert is None or batch.constraint_agent is None:
                 raise ValueError("method 'trail' needs a batch with constraint_expert and constraint_agent sets")
             sets += [dict(batch.constraint_expert), dict(batch.constraint_agent)]
-        # One forward pass over all sets: D normalises per example, so rows do not interact.
-        sizes = [next(iter(observation.values())).shape[0] for observation in sets]
-        joined = {key: torch.cat([observation[key] for observation in sets]) for key in sets[0]}
-        cameras = self.discriminator.cameras(joined)
-        if dcfg.augment.enabled and cameras:
-            cameras = augment_cameras(cameras, dcfg.augment, self.generator)
-        penalised = self._penalty_inputs(joined, cameras) if dcfg.gradient_penalty > 0 else []
-        logits = self.discriminator(joined, cameras).split(sizes)
-        if trail:
-            loss, metrics = losses.trail_discriminator_loss(*logits, constraint_loss=dcfg.constraint_loss)
-            if self.reports(self.steps + 1):  # an extra backward pass through D: only for rows that are written
-                metrics["constraint_grad_norm"] = self._gradient_norm(
-                    losses.trail_constraint_term(*logits[2:], dcfg.constraint_loss), self.discriminator.parameters()
-                )
-        else:
-            loss, metrics = losses.gail_discriminator_loss(*logits)
-        if penalised:
-            # Rows are independent, so the gradient of the expert logits' sum is per-row expert gradients.
-            penalty = losses.gradient_penalty(logits[0], penalised) * (sum(sizes) / sizes[0])
-            loss = loss + dcfg.gradient_penalty * penalty
-            metrics["gradient_penalty"] = penalty.detach()
-        self.discriminator_optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        self.discriminator_optimizer.step()
-        metrics["logit_abs_max"] = torch.cat(logits).detach().abs().max()
-        return metrics
+        return discriminator_step(
+            self.discriminator, self.discriminator_optimizer, self.config.discriminator, sets, self.generator,
+            # an extra backward pass through D: only for rows that are written
+            constraint_grad_norm=self.reports(self.steps + 1),
+        )  # fmt: skip
 
     def reports(self, step: int) -> bool:
         """Whether learner step `step` writes its row to metrics.jsonl: the first, every log period, the last."""
         launch = self.config.launch
         return step == 1 or step % launch.learner_log_period == 0 or step == launch.max_learner_steps
-
-    @staticmethod
-    def _gradient_norm(term: Tensor, parameters: Any) -> Tensor:
-        """The L2 norm over all `parameters` of the gradient of `term` alone (the graph is kept for the update)."""
-        parameters = [p for p in parameters if p.requires_grad]
-        grads = torch.autograd.grad(term, parameters, retain_graph=True, allow_unused=True)
-        return torch.linalg.vector_norm(torch.stack([g.norm() for g in grads if g is not None]))
 
     @torch.no_grad()
     def constraint_media(self, batch: Batch, count: int = 8) -> dict[str, np.ndarray] | None:
@@ -164,17 +134,6 @@ class Learner:
             arrays[f"{side}_frames"] = head[keys[0]].cpu().numpy()
             arrays[f"{side}_scores"] = torch.sigmoid(self.discriminator(head)).float().cpu().numpy()
         return arrays
-
-    def _penalty_inputs(self, joined: dict[str, Tensor], cameras: dict[str, Tensor]) -> list[Tensor]:
-        """Make the discriminator's inputs (camera images, else features) require grad, in place."""
-        assert self.discriminator is not None
-        if cameras:
-            for key, image in cameras.items():
-                cameras[key] = image.detach().requires_grad_(True)
-            return list(cameras.values())
-        for key in self.discriminator.encoder.proprio_keys:
-            joined[key] = joined[key].float().requires_grad_(True)
-        return [joined[key] for key in self.discriminator.encoder.proprio_keys]
 
     def _rewards(self, batch: Batch) -> Tensor:
         """The n-step reward sum_k gamma^k r_{t+k} [B] for the method's reward source."""

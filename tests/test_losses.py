@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from trail import losses
 
@@ -251,6 +252,47 @@ def test_flipped_labels_constraint_is_bounded_and_pushes_the_same_way():
     reversed_, _ = losses.trail_discriminator_loss(e, a, far, far)
     assert metrics["constraint_active"].item() == 1.0
     assert flipped.item() >= 0 and reversed_.item() < -1e3
+
+
+def test_score_gap_rule_turns_the_constraint_off_once_the_expert_set_scores_below_the_agent_set():
+    e, a = torch.tensor([0.5]), torch.tensor([-0.5])
+    # Both sets below 1/2: the paper's accuracy reads exactly 1/2 (violated), the score gap says the expert
+    # set already scores lower (satisfied), so only the accuracy rule keeps pushing it down.
+    ce, ca = torch.tensor([-9.0, -8.0]), torch.tensor([-3.0])
+    _, accuracy = losses.trail_discriminator_loss(e, a, ce, ca)
+    loss, gap = losses.trail_discriminator_loss(e, a, ce, ca, constraint_rule="score_gap")
+    assert accuracy["constraint_active"].item() == 1.0 and gap["constraint_active"].item() == 0.0
+    torch.testing.assert_close(loss, losses.gail_discriminator_loss(e, a)[0])
+    _, swapped = losses.trail_discriminator_loss(e, a, ca, ce, constraint_rule="score_gap")
+    assert swapped["constraint_active"].item() == 1.0
+    with pytest.raises(ValueError, match="constraint_rule 'gap'"):
+        losses.constraint_violated(ce, ca, "gap")  # type: ignore[arg-type]
+
+
+def test_symmetric_constraint_pulls_both_sets_to_one_half_and_is_zero_there():
+    e, a = torch.tensor([0.5]), torch.tensor([-0.5])
+    ce = torch.tensor([-10.0, 3.0], requires_grad=True)
+    ca = torch.tensor([-10.0], requires_grad=True)
+    loss, _ = losses.trail_discriminator_loss(e, a, ce, ca, constraint_loss="symmetric")
+    loss.backward()
+    # d/dl of (softplus(-l) + softplus(l)) / 2 is sigmoid(l) - 1/2: towards l = 0 from either side, even at the
+    # trivial state's -10, where the reversed term's pull on the agent set is sigmoid(-10) ~ 0.
+    torch.testing.assert_close(ce.grad, (torch.sigmoid(ce.detach()) - 0.5) / 2)
+    torch.testing.assert_close(ca.grad, torch.sigmoid(ca.detach()) - 0.5)
+    zero = torch.zeros(3)
+    term = losses.trail_constraint_term(zero, zero, "symmetric")
+    assert term.item() == pytest.approx(0.0, abs=1e-7)
+
+
+def test_sum_reduction_weighs_every_set_by_its_size_as_eq3_does():
+    gen = torch.Generator().manual_seed(3)
+    e, a, ce, ca = (torch.randn(n, generator=gen) for n in (2, 6, 4, 4))
+    ce = ce.abs()  # accuracy >= 1/2: the constraint is on
+    loss, _ = losses.trail_discriminator_loss(e, a, ce, ca, reduction="sum")
+    sp = F.softplus
+    by_hand = (sp(-e).sum() + sp(a).sum() - sp(-ce).sum() - sp(ca).sum()) / 8
+    torch.testing.assert_close(loss, by_hand)
+    assert losses.set_weights([2, 6, 4, 4], "mean") == [1.0] * 4
 
 
 def test_imitation_reward_is_minus_log_one_minus_d_and_finite():

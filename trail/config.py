@@ -63,12 +63,23 @@ class DiscriminatorConfig(_Section):
     # The non-camera keys D sees when it sees features (features mode, or use_proprio); null = all of them.
     # Leaving out velocities and forces keeps D from telling agent from expert by how they move.
     feature_keys: tuple[str, ...] | None = None
-    # How the TRAIL constraint is applied: the paper's reversed cross-entropy, or the ordinary
-    # cross-entropy with the constraining sets' labels swapped. The reversed term alone has no lower
-    # bound, hence the default logit bound; docs/learner.md has the measurements behind both defaults.
-    constraint_loss: Literal["reversed", "flipped_labels"] = "reversed"
+    # How the TRAIL constraint is applied. The default, chosen by benchmarks/discriminator_mechanism.py
+    # (docs/results.md, configs/trail.yaml): the paper's reversed cross-entropy, switched on by the score
+    # gap, with a logit penalty as its stabiliser. The paper's literal form is constraint_rule: accuracy,
+    # logit_bound: null, logit_penalty: 0 (its logits run off); the earlier default was the accuracy rule
+    # with logit_bound: 10, whose tanh saturates the constraint's gradient.
+    constraint_loss: Literal["reversed", "flipped_labels", "symmetric"] = "reversed"
+    # When the constraint counts as violated (its term on): the paper's accuracy >= 1/2 on the constraining
+    # sets, which with both sets scored "agent" reads exactly 1/2 and never switches off; or the score gap,
+    # mean D(expert set) >= mean D(agent set), which does.
+    constraint_rule: Literal["accuracy", "score_gap"] = "score_gap"
+    # How the loss weighs its sets: each set's mean alike, or by size as Eq. 3's sums do.
+    set_reduction: Literal["mean", "sum"] = "mean"
+    # Weight of the penalty mean(logit^2) over all of D's rows (0 = off): keeps logits finite without the
+    # saturation a tanh bound brings.
+    logit_penalty: float = Field(default=1e-3, ge=0.0)
     # Soft bound b on the logit, b * tanh(logit / b) (null = unbounded); caps the reward at softplus(b).
-    logit_bound: float | None = Field(default=10.0, gt=0.0)
+    logit_bound: float | None = Field(default=None, gt=0.0)
     # Weight of the gradient penalty E_expert ||grad_x logit||^2 (0 = off).
     gradient_penalty: float = Field(default=0.0, ge=0.0)
     spectral_norm: bool = False

@@ -6,6 +6,7 @@ expert = 1 and agent = 0. No function here holds state, reads a clock or touches
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import torch
@@ -98,47 +99,99 @@ def discriminator_accuracy(expert_logits: Tensor, agent_logits: Tensor) -> Tenso
     return 0.5 * (expert_logits >= 0).float().mean() + 0.5 * (agent_logits < 0).float().mean()
 
 
+ConstraintLoss = Literal["reversed", "flipped_labels", "symmetric"]
+ConstraintRule = Literal["accuracy", "score_gap"]
+
+
 def trail_discriminator_loss(
     expert_logits: Tensor,
     agent_logits: Tensor,
     constraint_expert_logits: Tensor,
     constraint_agent_logits: Tensor,
     *,
-    constraint_loss: Literal["reversed", "flipped_labels"] = "reversed",
+    constraint_loss: ConstraintLoss = "reversed",
+    constraint_rule: ConstraintRule = "accuracy",
+    reduction: Literal["mean", "sum"] = "mean",
 ) -> tuple[Tensor, Metrics]:
     """TRAIL's loss gail(e, a) - 1[acc >= 1/2] * gail(ce, ca) (paper section 4, negated for minimisation).
 
     ``acc`` is :func:`discriminator_accuracy` on the constraining sets; exactly 1/2 counts as violated and the
-    indicator carries no gradient. ``constraint_loss="flipped_labels"`` replaces the reversed (unbounded)
-    term by + 1[acc >= 1/2] * gail(ca, ce), the ordinary cross-entropy with the constraining sets' labels
-    swapped: it pushes the same way but is bounded below.
+    indicator carries no gradient. :func:`trail_constraint_term` has the other terms and rules.
+    ``reduction="sum"`` weighs every set by its size, as Eq. 3's sums do (divided by the expert and agent
+    rows, so the learning rate keeps its scale); ``"mean"`` weighs every set alike.
     """
-    gail = _gail_terms(expert_logits, agent_logits)
-    constraint = trail_constraint_term(constraint_expert_logits, constraint_agent_logits, constraint_loss)
+    weights = set_weights([x.numel() for x in (expert_logits, agent_logits, constraint_expert_logits,
+                                               constraint_agent_logits)], reduction)  # fmt: skip
+    gail = weights[0] * F.softplus(-expert_logits).mean() + weights[1] * F.softplus(agent_logits).mean()
+    constraint = trail_constraint_term(
+        constraint_expert_logits, constraint_agent_logits, constraint_loss, constraint_rule, (weights[2], weights[3])
+    )
     loss = gail + constraint
     return loss, {
         "discriminator_loss": loss.detach(),
         "gail_loss": gail.detach(),
         **_discriminator_metrics("", expert_logits, agent_logits, discriminator_accuracy(expert_logits, agent_logits)),
-        **constraint_metrics(constraint_expert_logits, constraint_agent_logits),
+        **constraint_metrics(constraint_expert_logits, constraint_agent_logits, constraint_rule),
     }
+
+
+def set_weights(sizes: list[int], reduction: Literal["mean", "sum"] = "mean") -> list[float]:
+    """Each set's weight on its mean loss: 1 for ``mean``; for ``sum`` its size over the expert and agent rows
+    (``sizes`` are expert, agent, then any constraining sets)."""
+    if reduction == "mean":
+        return [1.0] * len(sizes)
+    return [n / (sizes[0] + sizes[1]) for n in sizes]
+
+
+def constraint_violated(
+    constraint_expert_logits: Tensor, constraint_agent_logits: Tensor, rule: ConstraintRule = "accuracy"
+) -> Tensor:
+    """1.0 when the constraint is violated, else 0.0 (no gradient): ``accuracy``, the paper's rule, when the
+    sets' balanced accuracy is >= 1/2; ``score_gap`` when the expert set's mean D(s) is >= the agent set's."""
+    with torch.no_grad():
+        if rule == "accuracy":
+            return (discriminator_accuracy(constraint_expert_logits, constraint_agent_logits) >= 0.5).float()
+        if rule == "score_gap":
+            expert, agent = torch.sigmoid(constraint_expert_logits), torch.sigmoid(constraint_agent_logits)
+            return (expert.mean() >= agent.mean()).float()
+    raise ValueError(f"constraint_rule {rule!r}: expected 'accuracy' or 'score_gap'")
 
 
 def trail_constraint_term(
     constraint_expert_logits: Tensor,
     constraint_agent_logits: Tensor,
-    constraint_loss: Literal["reversed", "flipped_labels"] = "reversed",
+    constraint_loss: ConstraintLoss = "reversed",
+    rule: ConstraintRule = "accuracy",
+    weights: tuple[float, float] = (1.0, 1.0),
 ) -> Tensor:
-    """TRAIL's constraint as it enters the loss: 1[acc >= 1/2] * (-gail(ce, ca)), or * gail(ca, ce) if flipped."""
-    active = (discriminator_accuracy(constraint_expert_logits, constraint_agent_logits) >= 0.5).float()
+    """TRAIL's constraint as it enters the loss, ``violated * term`` with the two sets' parts weighted:
+
+    - ``reversed``: -gail(ce, ca), the paper's reversed cross-entropy (no lower bound);
+    - ``flipped_labels``: gail(ca, ce), the cross-entropy with the sets' labels swapped (bounded below);
+    - ``symmetric``: the cross-entropy of both sets to the target 1/2, less its minimum log 2 (zero when D
+      scores every constraining frame 1/2, "unable to distinguish" them).
+    """
+    ce, ca, (we, wa) = constraint_expert_logits, constraint_agent_logits, weights
+    violated = constraint_violated(ce, ca, rule)
     if constraint_loss == "reversed":
-        return active * -_gail_terms(constraint_expert_logits, constraint_agent_logits)
-    if constraint_loss == "flipped_labels":
-        return active * _gail_terms(constraint_agent_logits, constraint_expert_logits)
-    raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed' or 'flipped_labels'")
+        term = -(we * F.softplus(-ce).mean() + wa * F.softplus(ca).mean())
+    elif constraint_loss == "flipped_labels":
+        term = we * F.softplus(ce).mean() + wa * F.softplus(-ca).mean()
+    elif constraint_loss == "symmetric":
+        term = we * _half_target(ce) + wa * _half_target(ca)
+    else:
+        raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed', 'flipped_labels' or 'symmetric'")
+    return violated * term
 
 
-def constraint_metrics(constraint_expert_logits: Tensor, constraint_agent_logits: Tensor) -> Metrics:
+def _half_target(logits: Tensor) -> Tensor:
+    # Cross-entropy to the label 1/2 is (softplus(-l) + softplus(l)) / 2, minimal (log 2) at l = 0.
+    return (0.5 * (F.softplus(-logits) + F.softplus(logits))).mean() - math.log(2.0)
+
+
+def constraint_metrics(
+    constraint_expert_logits: Tensor, constraint_agent_logits: Tensor, rule: ConstraintRule = "accuracy"
+) -> Metrics:
     """The constraint's state, beyond its accuracy: whether it is active, both sets' mean logits and their gap.
 
     An accuracy of exactly 1/2 can be the trivial state in which both sets sit at the same bound (gap ~0,
@@ -148,7 +201,7 @@ def constraint_metrics(constraint_expert_logits: Tensor, constraint_agent_logits
     with torch.no_grad():
         expert, agent = constraint_expert_logits.mean(), constraint_agent_logits.mean()
         return {
-            "constraint_active": (accuracy >= 0.5).float(),
+            "constraint_active": constraint_violated(constraint_expert_logits, constraint_agent_logits, rule),
             "constraint_expert_logit": expert,
             "constraint_agent_logit": agent,
             "constraint_logit_gap": expert - agent,

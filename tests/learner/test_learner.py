@@ -79,16 +79,6 @@ def test_trail_reports_its_constraint_gradient_on_the_rows_it_writes_and_only_th
             assert (metrics["constraint_grad_norm"] > 0) == (metrics["constraint_active"] == 1.0)
 
 
-def test_the_gradient_norm_is_of_the_term_alone_over_every_parameter():
-    first, second = torch.nn.Parameter(torch.tensor([1.0, 2.0])), torch.nn.Parameter(torch.tensor([3.0]))
-    x, y = torch.tensor([3.0, 4.0]), torch.tensor([12.0])
-    term = (first * x).sum() + (second * y).sum()
-    # d term / d first = x, d term / d second = y: the norm of (3, 4, 12) is 13.
-    assert Learner._gradient_norm(term, [first, second]).item() == pytest.approx(13.0)
-    term.backward()  # the graph is still there for the update
-    assert first.grad.tolist() == [3.0, 4.0]
-
-
 def test_target_networks_copy_the_online_networks_every_period():
     config = small_config("d4pgfd", learner={"target_update_period": 3})
     learner, data = pixel_setup(config)
@@ -222,25 +212,30 @@ def stability_run(steps: int, **discriminator) -> dict[str, float]:
     return result
 
 
-def test_default_trail_stays_bounded_with_constraint_accuracy_near_half_for_2000_steps():
-    # Default: reversed loss with logits softly bounded at 10. Measured: mean |accuracy - 1/2| 0.006, which here is
-    # the trivial state (both sets at the bound), not a binding constraint: this pins stability only.
+LITERAL = {"constraint_loss": "reversed", "constraint_rule": "accuracy", "logit_bound": None, "logit_penalty": 0.0}
+
+
+def test_default_trail_stays_bounded_and_its_constraint_switches_off_and_on():
+    # Default: reversed loss, score-gap rule, logit penalty 1e-3. The constraint binds: it is on for part of the
+    # steps, where the earlier default (accuracy rule, tanh bound 10) sat on every step in the trivial state.
     result = stability_run(2000)
-    assert result["logit_abs_max"] <= 10.0
-    assert result["mean_accuracy_gap"] < 0.05
-    assert result["reward_max"] <= 10.01
+    assert result["logit_abs_max"] < 100.0
+    assert 0.01 < result["active_share"] < 0.9  # measured 0.049
+    trivial = stability_run(2000, **{**LITERAL, "logit_bound": 10.0})
+    assert trivial["logit_abs_max"] <= 10.0 and trivial["active_share"] > 0.99
+    assert trivial["mean_accuracy_gap"] < 0.05  # accuracy ~1/2 all along: the trivial state, not a binding one
 
 
 def test_flipped_labels_trail_stays_bounded_without_a_logit_bound():
     # Measured: max |logit| 9.2 over 2,000 steps (the GAIL term alone still grows them like log t).
-    result = stability_run(2000, constraint_loss="flipped_labels", logit_bound=None)
+    result = stability_run(2000, **{**LITERAL, "constraint_loss": "flipped_labels"})
     assert result["logit_abs_max"] < 25.0
     assert result["reward_max"] < 25.0
 
 
 def test_literal_reversed_trail_loss_diverges_on_the_same_data():
     # The paper's objective has no lower bound. Measured: max |logit| ~3e4 after 2,000 steps.
-    result = stability_run(2000, constraint_loss="reversed", logit_bound=None)
+    result = stability_run(2000, **LITERAL)
     assert result["logit_abs_max"] > 1000.0
 
 

@@ -1,0 +1,69 @@
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+
+from trail.config import DiscriminatorConfig, validate_config
+from trail.learner.discriminator import discriminator_step, gradient_norm
+from trail.networks import Discriminator, discriminator_from_config
+from trail.synthetic import features_spaces
+
+
+def test_the_gradient_norm_is_of_the_term_alone_over_every_parameter():
+    first, second = torch.nn.Parameter(torch.tensor([1.0, 2.0])), torch.nn.Parameter(torch.tensor([3.0]))
+    x, y = torch.tensor([3.0, 4.0]), torch.tensor([12.0])
+    term = (first * x).sum() + (second * y).sum()
+    # d term / d first = x, d term / d second = y: the norm of (3, 4, 12) is 13.
+    assert gradient_norm(term, [first, second]).item() == pytest.approx(13.0)
+    term.backward()  # the graph is still there for the update
+    assert first.grad.tolist() == [3.0, 4.0]
+
+
+def _features_discriminator(**discriminator: object) -> tuple[Discriminator, DiscriminatorConfig]:
+    config = validate_config({"discriminator": {"logit_bound": None, **discriminator}})
+    observation_space, _ = features_spaces(4)
+    return discriminator_from_config(config, observation_space), config.discriminator
+
+
+def test_a_trail_step_narrows_the_constraining_sets_gap_that_a_gail_step_widens():
+    gen = torch.Generator().manual_seed(0)
+    expert, agent, constraint_expert, constraint_agent = (
+        {"features": torch.randn(32, 4, generator=gen) + shift} for shift in (1.0, -1.0, 1.0, -1.0)
+    )
+    torch.manual_seed(0)
+    start, config = _features_discriminator(logit_penalty=0.0)
+    warmup = torch.optim.SGD(start.parameters(), lr=0.1)
+    for _ in range(20):  # GAIL steps: D now scores the expert-like constraining set above the agent-like one
+        discriminator_step(start, warmup, config, [expert, agent], gen)
+
+    def gap(discriminator: Discriminator) -> float:
+        with torch.no_grad():
+            return float(discriminator(constraint_expert).mean() - discriminator(constraint_agent).mean())
+
+    before, after = gap(start), {}
+    for method, sets in (("gail", [expert, agent]), ("trail", [expert, agent, constraint_expert, constraint_agent])):
+        discriminator = copy.deepcopy(start)
+        metrics = discriminator_step(discriminator, torch.optim.SGD(discriminator.parameters(), lr=0.1), config,
+                                     sets, gen)  # fmt: skip
+        after[method] = gap(discriminator)
+    assert before > 0 and metrics["constraint_active"] == 1.0
+    assert after["gail"] > before and after["trail"] < after["gail"]
+    with pytest.raises(ValueError, match="3 sets"):
+        discriminator_step(start, warmup, config, [expert, agent, constraint_expert], gen)
+
+
+def test_logit_penalty_adds_the_mean_squared_logit_to_the_loss_and_shrinks_the_logits():
+    gen = torch.Generator().manual_seed(1)
+    sets = [{"features": torch.randn(32, 4, generator=gen) * 5 + shift} for shift in (3.0, -3.0)]
+    runs = {}
+    for weight in (0.0, 0.1):
+        torch.manual_seed(0)
+        discriminator, config = _features_discriminator(logit_penalty=weight)
+        optimizer = torch.optim.Adam(discriminator.parameters(), lr=1e-2)
+        for _ in range(300):
+            metrics = discriminator_step(discriminator, optimizer, config, sets, gen)
+        runs[weight] = metrics
+    assert "logit_penalty" not in runs[0.0] and runs[0.1]["logit_penalty"] > 0
+    assert runs[0.1]["logit_abs_max"] < runs[0.0]["logit_abs_max"]
