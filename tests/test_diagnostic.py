@@ -1,9 +1,9 @@
 """The reduced spurious-feature diagnostic (slow): one seed of TRAIL and GAIL, TRAIL must clearly win.
 
-It runs `configs/experiments/diagnostic_features.yaml` through `trail-experiment` with one seed and a
-shorter budget. The paper's claim is that TRAIL solves what GAIL cannot; on this machine it is not
-reproduced yet (docs/results.md: TRAIL's discriminator uses the spurious feature on late frames, which the
-early-frame constraint does not reach), so the test is a strict xfail: it fails loudly once it passes.
+It runs `configs/experiments/diagnostic_features.yaml` (issue 18's redesign: TRAIL-Random with AES, few
+demonstrations in the RL replay) through `trail-experiment` with one seed and a shorter budget. The paper's
+claim is that TRAIL solves what GAIL cannot; on this machine it is not reproduced yet (docs/results.md: the
+redesign's matrix has not been run), so the test is a strict xfail: it fails loudly once it passes.
 """
 
 from __future__ import annotations
