@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,7 @@ _SPEC = importlib.util.spec_from_file_location(
     "discriminator_mechanism", Path(__file__).resolve().parents[1] / "benchmarks" / "discriminator_mechanism.py"
 )
 mechanism = importlib.util.module_from_spec(_SPEC)
+sys.modules[_SPEC.name] = mechanism  # its dataclasses look their module up while it loads
 _SPEC.loader.exec_module(mechanism)
 
 
