@@ -39,35 +39,38 @@ def test_two_actors_and_the_learner_loop_train_on_the_reach_task():
     loop = LearnerLoop(config, learner, replay, params)
     before = {k: v.clone() for k, v in learner.networks.policy.state_dict().items()}
     context = multiprocessing.get_context("spawn")
-    results, stop = context.Queue(), context.Event()
+    results = context.Queue()
+    # Each actor runs a fixed 125 steps. The learner's 25 updates sample 600 agent rows, which the rate limit
+    # (spi 4, min_size 100, error 64) allows only once 234 transitions are in: one actor alone cannot feed it,
+    # however late the other starts, and 250 in all fits under the limit's ceiling (266) once it is done.
     actors = [
-        context.Process(
-            target=actor_process, args=(config, i, replay.handle, params.handle, None, 5 + i, results, stop)
-        )
+        context.Process(target=actor_process, args=(config, i, replay.handle, params.handle, 125, 5 + i, results))
         for i in (0, 1)
     ]
     loop.publish()  # version 2 before the actors start
     for actor in actors:
         actor.start()
-    rows = list(loop.run(max_steps=25, timeout=120))
-    stop.set()  # actors are rate-limited now that the learner is done: tell them to stop
+    rows, storage, band = [], replay.tables["agent"], replay.rate.error
+    for row in loop.run(max_steps=25, timeout=120):
+        rows.append(row)
+        inserted, sampled = storage.traffic()
+        # Held to samples_per_insert = 4 at every update: within the error band of the offset, plus one chunk
+        # each above it (a chunk is admitted once there is room for one transition, both at the same moment).
+        assert 4.0 * 100 - band <= 4.0 * inserted - sampled <= 4.0 * 100 + band + 4.0 * 10 * len(actors)
     actor_rows = [results.get(timeout=120) for _ in actors]
     for actor in actors:
         actor.join(60)
     assert [a.exitcode for a in actors] == [0, 0]
     assert [row["learner_step"] for row in rows] == list(range(1, 26))
     assert all(np.isfinite(row["critic_loss"]) for row in rows) and rows[-1]["param_version"] == 8  # 2, step 1, 25 / 5
-    assert all(row["actor_steps"] > 0 and row["param_version"] >= 2 for row in actor_rows)
-    assert max(row["param_version"] for row in actor_rows) >= 3  # picked up during the run (one may be starved)
+    assert sorted(row["actor_steps"] for row in actor_rows) == [125, 125]
+    assert all(row["param_version"] >= 2 for row in actor_rows)
+    assert max(row["param_version"] for row in actor_rows) >= 3  # picked up during the run
     after = learner.networks.policy.state_dict()
     assert any(not torch.equal(before[k], after[k]) for k in before)
-    inserted, sampled = replay.tables["agent"].traffic()
+    inserted, sampled = storage.traffic()
     assert sampled == 25 * 24  # agent rows only: 32 - 25% demos
-    assert inserted <= sum(row["actor_steps"] for row in actor_rows)  # a stopped actor drops its last chunk
-    # The actors were held to samples_per_insert = 4: they ran ahead of the learner by at most the error band
-    # plus one chunk each (a chunk is admitted once there is room for one transition, and both actors can be
-    # admitted at the same moment: CI once measured 14 transitions past the band).
-    assert 4.0 * inserted - sampled <= 4.0 * 100 + replay.rate.error + 4.0 * 10 * len(actors)
+    assert inserted == 250  # every step of both actors, the last chunks included
     replay.close()
     params.close()
 
