@@ -101,7 +101,10 @@ class Learner:
 
     def _update_discriminator(self, batch: Batch) -> dict[str, Tensor]:
         assert self.discriminator is not None
-        sets = [take(batch.observation, batch.is_demo), take(batch.observation, ~batch.is_demo)]
+        agent = batch.discriminator_agent  # uniform agent rows, when the replay draws them
+        if agent is None:
+            agent = take(batch.observation, ~batch.is_demo)
+        sets = [take(batch.observation, batch.is_demo), dict(agent)]
         if self.method == "trail":
             if batch.constraint_expert is None or batch.constraint_agent is None:
                 raise ValueError("method 'trail' needs a batch with constraint_expert and constraint_agent sets")

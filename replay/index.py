@@ -30,9 +30,10 @@ class Chain:
 
 
 class TableIndex:
-    """Priorities (`alpha` applied) over the ready transitions of `storage`, plus its early-frame set."""
+    """Priorities (`alpha` applied) over the ready transitions of `storage`, plus its early-frame set and,
+    with `uniform`, weight 1 on every ready transition (for rows drawn without priority)."""
 
-    def __init__(self, storage: EpisodeStorage, n_step: int, early_frames: int, alpha: float):
+    def __init__(self, storage: EpisodeStorage, n_step: int, early_frames: int, alpha: float, uniform: bool = False):
         capacity = storage.capacity
         self.storage, self.n_step, self.early_frames, self.alpha = storage, n_step, early_frames, alpha
         self.next = np.full(capacity, -1, np.int64)  # slot of the next frame of the same episode
@@ -40,6 +41,7 @@ class TableIndex:
         self.ready = np.zeros(capacity, bool)
         self.priorities = SumTree(capacity)
         self.early = SumTree(capacity)  # weight 1 on the first `early_frames` frames of every episode
+        self.uniform = SumTree(capacity) if uniform else None
         self.max_priority = 1.0
         self._size = 0  # ready slots, kept as a count: summing `ready` per batch costs more than the tree
         self._seen_counters: tuple[int, int] | None = None
@@ -84,6 +86,8 @@ class TableIndex:
         self.ready[slots] = False
         self.priorities.update(slots, 0.0)
         self.early.update(slots, 0.0)
+        if self.uniform is not None:
+            self.uniform.update(slots, 0.0)
 
     def _add_chunk(self, start: int, frames: int) -> None:
         arrays = self.storage.arrays
@@ -111,6 +115,8 @@ class TableIndex:
         self.ready[newly] = True
         self._size += len(newly)
         self.priorities.update(newly, self.max_priority)
+        if self.uniform is not None:
+            self.uniform.update(newly, 1.0)
         if (~complete).any():
             self._pending[episode] = candidates[~complete]
 
@@ -135,6 +141,12 @@ class TableIndex:
     def sample_early(self, count: int, generator: np.random.Generator) -> np.ndarray:
         """`count` slots drawn uniformly from the first `early_frames` frames of the stored episodes."""
         return self.early.sample(count, generator)
+
+    def sample_uniform(self, count: int, generator: np.random.Generator) -> np.ndarray:
+        """`count` ready slots drawn uniformly (needs an index built with `uniform`)."""
+        if self.uniform is None:
+            raise ValueError("this TableIndex keeps no uniform tree: build it with uniform=True")
+        return self.uniform.sample(count, generator)
 
     def update(self, slots: np.ndarray, positions: np.ndarray, priorities: np.ndarray) -> None:
         """New priorities (|TD| or loss values, before `alpha`) for slots that still hold the sampled frames."""
@@ -189,6 +201,8 @@ class TableIndex:
         self.commits_seen, self.alive_from = (int(x) for x in state["scalars"])
         self.priorities.load_state(state["priorities"])
         self.early.load_state(state["early"])
+        if self.uniform is not None:  # derived from `ready`, so checkpoints need not hold it
+            self.uniform.load_state(self.ready.astype(np.float64))
         self.max_priority = float(state["max_priority"])
         self._size, self._seen_counters = int(np.count_nonzero(self.ready)), None
         self._open = {int(e): (int(s), int(p)) for e, s, p in state["open"]}

@@ -94,7 +94,8 @@ class ReplaySampler:
     ):
         self.config, self.discount = config, discount
         k = config.constraint_frames
-        self.agent = TableIndex(agent, config.n_step, k, config.alpha)
+        uniform = config.discriminator_rows == "uniform"
+        self.agent = TableIndex(agent, config.n_step, k, config.alpha, uniform=uniform)
         demo_alpha = config.alpha if config.demo_prioritized else 0.0
         self.demos = TableIndex(demos, config.n_step, k, demo_alpha) if demos is not None else None
         # Random-policy constraining sets use every frame of those episodes.
@@ -146,6 +147,8 @@ class ReplaySampler:
             rows = {"obs": batch_size, "next": batch_size, "expert": n_constraint, "agent": n_constraint}
             if n > 1:
                 rows["reward"] = batch_size
+            if self.agent.uniform is not None:
+                rows["discriminator_agent"] = n_agent
             self._buffers[key] = [_Buffers(self.agent.storage, rows, n, self.pin_memory) for _ in range(2)]
         buffers = self._buffers[key][self._flip]
         self._flip ^= 1
@@ -173,9 +176,15 @@ class ReplaySampler:
             row += count
 
         constraints_stale = self._constraints(n_constraint, buffers) if n_constraint else False
+        uniform_positions = None
+        if self.agent.uniform is not None and n_agent:
+            slots = self.agent.sample_uniform(n_agent, self.generator)
+            uniform_positions = self.agent.position[slots].copy()
+            _gather(self._planned(buffers, AGENT, "discriminator_agent", slice(None)), slots)
         # Seqlock-style check: a slot reserved by a writer since the refresh may have been torn while we read it.
         alive_from = self.agent.storage.reserved() - self.agent.storage.capacity
         agent_stale = tables[0][0] == AGENT and bool((position_parts[0] < alive_from).any())
+        agent_stale |= uniform_positions is not None and bool((uniform_positions < alive_from).any())
         if agent_stale or constraints_stale:
             return None
 
@@ -196,6 +205,7 @@ class ReplaySampler:
             reward_observation=buffers.torch["reward"] if n > 1 else None,
             constraint_expert=buffers.torch["expert"] if n_constraint else None,
             constraint_agent=buffers.torch["agent"] if n_constraint else None,
+            discriminator_agent=buffers.torch["discriminator_agent"] if uniform_positions is not None else None,
         )
         keys = SampleKeys(table, cat(slot_parts), cat(position_parts))
         return SampledBatch(batch, keys)

@@ -32,6 +32,8 @@ class Batch:
     # Constraining sets for TRAIL: early (or random-policy) frames of expert and agent episodes.
     constraint_expert: Observation | None = None
     constraint_agent: Observation | None = None
+    # With replay.discriminator_rows = uniform: agent frames drawn uniformly, for D instead of the agent rows.
+    discriminator_agent: Observation | None = None
 
     @property
     def size(self) -> int:

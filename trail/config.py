@@ -156,6 +156,9 @@ class ReplayConfig(_Section):
     constraint_source: Literal["early", "random"] = "early"
     # Size of each constraining set drawn per learner batch (0: none, for methods without TRAIL sets).
     constraint_batch_size: int = Field(default=64, ge=0)
+    # The agent rows D trains on: the batch's own, drawn by the critic's priorities (no correction), or as many
+    # again drawn uniformly from the agent table (one more gather per batch).
+    discriminator_rows: Literal["prioritized", "uniform"] = "prioritized"
     min_size: int = Field(default=1000, gt=0)
     samples_per_insert: float = Field(default=32.0, gt=0.0)
     # Slack of the sample/insert ratio, as a fraction of min_size inserts (Acme's convention).

@@ -138,6 +138,25 @@ def test_learner_feature_keys_hide_a_feature_from_the_policy_and_critic():
     assert learner.discriminator is not None and learner.discriminator.encoder.proprio_keys == ["bit", "features"]
 
 
+def test_d_trains_on_the_batchs_uniform_agent_rows_when_it_has_them():
+    from trail.synthetic import features_spaces, spurious_feature_batch
+
+    space, action = features_spaces(8)
+    config = small_config("gail", env={"observation": "features"}, learner={"standardize_features": False})
+    scores = {}
+    for uniform in (False, True):
+        learner, generator = Learner(config, space, action), torch.Generator().manual_seed(0)
+        for _ in range(150):
+            batch = spurious_feature_batch(32, 8, 0, generator)
+            if uniform:  # D's agent rows carry the expert's bit: nothing left to tell the sets apart by
+                agent = spurious_feature_batch(32, 24, 0, generator).observation["features"][:24]
+                batch = dataclasses.replace(batch, discriminator_agent={"features": agent})
+            learner.step(batch)
+        with torch.no_grad():
+            scores[uniform] = torch.sigmoid(learner.discriminator(batch.observation)[:8]).mean().item()
+    assert scores[False] > 0.8 and 0.3 < scores[True] < 0.7, scores
+
+
 @pytest.mark.parametrize("method", ["d4pgfd", "oracle"])
 def test_env_and_oracle_rewards_come_from_the_batch_not_a_discriminator(method):
     config = small_config(method)

@@ -166,6 +166,39 @@ def test_mixed_batch_has_the_demo_fraction_and_importance_weights():
         assert share > 0.3  # priority 100 among ~29 mostly-1 priorities (sampled rows updated, others at max)
 
 
+def test_uniform_discriminator_rows_ignore_the_priorities_the_batch_follows():
+    with make_replay(4, demos=((20, 7),), demo_fraction=0.25, alpha=1.0, discriminator_rows="uniform") as replay:
+        sampled = replay.sample(64)
+        favourite = sampled.keys.slots[0]
+        priorities = np.where(sampled.keys.table == 0, 1.0, 0.0)
+        priorities[sampled.keys.slots == favourite] = 100.0
+        replay.update_priorities(sampled.keys, priorities)
+        batch = replay.sample(4000).batch
+        agent_codes = codes(batch.observation)[~batch.is_demo.numpy()]
+        uniform_codes = codes(batch.discriminator_agent)
+        assert len(uniform_codes) == len(agent_codes) == 3000
+        favourite_code = codes(sampled.batch.observation)[0]
+        assert np.mean(agent_codes == favourite_code) > 0.3
+        # 29 ready transitions (10 + 7 + 12), drawn uniformly: each near 1/29, the favourite included.
+        counts = np.unique(uniform_codes, return_counts=True)[1]
+        assert len(counts) == 29 and np.all(np.abs(counts / 3000 - 1 / 29) < 0.015)
+        assert not np.isin(uniform_codes // 1000, [7]).any()  # never a demonstration
+    with make_replay(4) as replay:
+        assert replay.sample(8).batch.discriminator_agent is None
+
+
+def test_uniform_discriminator_rows_forget_overwritten_slots_and_survive_a_checkpoint():
+    with make_replay(None, episodes=((10, 1),), capacity=15, discriminator_rows="uniform") as replay:
+        obs, act, rew = episode(10, 2)
+        for chunk in episode_chunks(obs, act, rew, episode=2):
+            replay.insert(chunk)  # evicts episode 1 whole
+        assert set(codes(replay.sample(200).batch.discriminator_agent) // 1000) == {2}
+        state = replay.sampler.agent.state()
+        replay.sampler.agent.uniform.load_state(np.zeros(15))  # a fresh tree, then the checkpoint's state
+        replay.sampler.agent.load_state(state)
+        assert sorted(set(codes(replay.sample(400).batch.discriminator_agent))) == list(range(2000, 2010))
+
+
 def test_priority_updates_for_overwritten_slots_are_ignored():
     with make_replay(None, episodes=((10, 1),), capacity=15) as replay:
         sampled = replay.sample(8)
