@@ -5,7 +5,8 @@ uint8 `pixels_front` frame + the nine float32 proprio keys of `jaco/*`, 39 float
 timed batch is:
 
 * trail: `LocalReplay.sampler.sample(batch, constraint_size=0)` (prioritized, alpha 0.6, beta 0.4, 1-step,
-  no demos, no constraining sets) + `update_priorities` with fresh random priorities;
+  no demos, no constraining sets, no uniform rows for D: `replay.discriminator_rows: prioritized`) +
+  `update_priorities` with fresh random priorities;
 * ceiling: uniform random transitions gathered with `np.take(..., out=preallocated, mode="clip")` for
   s and s' of every key and the action, from frames stored once per step in numpy arrays; no priorities,
   no weights;
@@ -96,7 +97,9 @@ class Trail:
     def __init__(self, pool: list[Episode], count: int, batch: int, priorities: np.ndarray):
         observation_space, action_space = spaces()
         frames = count * (EPISODE_STEPS + 1)
-        config = ReplayConfig(capacity=frames, alpha=ALPHA, beta=BETA, demo_fraction=0.0, n_step=1)
+        # The prioritized sampler alone, as the references have it: no separate uniform rows for D.
+        config = ReplayConfig(capacity=frames, alpha=ALPHA, beta=BETA, demo_fraction=0.0, n_step=1,
+                              discriminator_rows="prioritized")  # fmt: skip
         self.replay = LocalReplay.create(config, observation_space, action_space)
         for i, (observations, actions, rewards) in enumerate(episodes(pool, count)):
             for chunk in episode_chunks(observations, actions, rewards, episode=i):

@@ -156,9 +156,10 @@ class ReplayConfig(_Section):
     constraint_source: Literal["early", "random"] = "early"
     # Size of each constraining set drawn per learner batch (0: none, for methods without TRAIL sets).
     constraint_batch_size: int = Field(default=64, ge=0)
-    # The agent rows D trains on: the batch's own, drawn by the critic's priorities (no correction), or as many
-    # again drawn uniformly from the agent table (one more gather per batch).
-    discriminator_rows: Literal["prioritized", "uniform"] = "prioritized"
+    # The agent rows D trains on: as many again as the batch's, drawn uniformly from the agent table (one more
+    # gather per batch), or the batch's own, drawn by the critic's priorities with no correction. Uniform
+    # measured 0.53 and 0.70 against 0.23 and 0.30 on the features diagnostic's positive control (docs/results.md).
+    discriminator_rows: Literal["uniform", "prioritized"] = "uniform"
     min_size: int = Field(default=1000, gt=0)
     samples_per_insert: float = Field(default=32.0, gt=0.0)
     # Slack of the sample/insert ratio, as a fraction of min_size inserts (Acme's convention).

@@ -183,7 +183,7 @@ def test_uniform_discriminator_rows_ignore_the_priorities_the_batch_follows():
         counts = np.unique(uniform_codes, return_counts=True)[1]
         assert len(counts) == 29 and np.all(np.abs(counts / 3000 - 1 / 29) < 0.015)
         assert not np.isin(uniform_codes // 1000, [7]).any()  # never a demonstration
-    with make_replay(4) as replay:
+    with make_replay(4, discriminator_rows="prioritized") as replay:
         assert replay.sample(8).batch.discriminator_agent is None
 
 
