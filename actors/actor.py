@@ -227,8 +227,7 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
     `results`. With `run_dir` it logs to ``logs/actor-<id>.log``, appends its rows to metrics.jsonl and leaves
     Ctrl-C to the launcher (which sets `stop`).
     """
-    import signal
-
+    from trail.lifeline import become_role
     from trail.metrics import MetricsWriter
     from trail.rundir import RunDir
     from trail.tasks.factory import env_from_config
@@ -238,7 +237,7 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
     if run_dir is not None:
         from trail.proclog import setup_process_logging
 
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        become_role()
         run = RunDir(run_dir)
         log = setup_process_logging(run.logs, f"actor-{actor_id}")
         writer = MetricsWriter(run.metrics_file)

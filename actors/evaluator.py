@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import signal
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -23,6 +22,7 @@ import torch
 
 from trail.actors.actor import ActingNetworks
 from trail.config import Config, uses_discriminator
+from trail.lifeline import become_role
 from trail.media import EVAL_EPISODE, spaced_indices
 from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
@@ -235,7 +235,7 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     from trail.tasks.demos import load_episodes
     from trail.tasks.factory import env_from_config
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    become_role()
     torch.set_num_threads(1)
     run = RunDir(run_dir)
     logger = setup_process_logging(run.logs, "evaluator")

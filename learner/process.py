@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import time
 from typing import Any
 
@@ -19,6 +18,7 @@ from trail.config import Config, config_to_yaml, constraint_set_size
 from trail.learner.checkpoint import REPLAY_FILE, load_checkpoint, resolve_checkpoint, save_checkpoint
 from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
+from trail.lifeline import become_role
 from trail.media import save_media
 from trail.metrics import MetricsWriter
 from trail.replay.sampler import ReplayError
@@ -116,7 +116,7 @@ def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], repla
     from trail.proclog import setup_process_logging
     from trail.rundir import RunDir
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the launcher's: it sets `stop`
+    become_role()
     torch.set_num_threads(learner_threads(config))
     run = RunDir(run_dir)
     log = setup_process_logging(run.logs, "learner")

@@ -2,12 +2,14 @@
 
 ``config.yaml`` (the resolved config), ``metrics.jsonl``, ``processes.json`` (name -> pid), ``run.json``
 (the demo datasets, process start counts, wall seconds so far, how the run ended), ``checkpoints/``,
-``logs/`` and, when the run records its own demonstrations, ``demos/`` (Minari datasets).
+``logs/`` and, when the run records its own demonstrations, ``demos/`` (Minari datasets). ``.lock`` is
+flocked by the live launcher and holds its pid.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import fcntl
 import json
 import os
 import shutil
@@ -17,6 +19,7 @@ from typing import Any
 
 from trail.config import Config, config_to_yaml, load_config
 
+LOCK_FILE = ".lock"
 # What a run writes (the Rerun recording and its media included); --force removes these and nothing else.
 _OWNED = ("config.yaml", "metrics.jsonl", "processes.json", "run.json", "checkpoints", "logs", "recording.rrd",
           "media")  # fmt: skip
@@ -24,6 +27,19 @@ _OWNED = ("config.yaml", "metrics.jsonl", "processes.json", "run.json", "checkpo
 
 class RunDirError(ValueError):
     """A run directory that cannot be used as asked; the message is one line."""
+
+
+@dataclasses.dataclass
+class RunDirLock:
+    """An exclusive flock on a run directory's ``.lock``, held while the launcher lives (the kernel drops it
+    however the process ends, SIGKILL included)."""
+
+    fd: int
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
 
 
 def _write_atomic(path: Path, text: str) -> None:
@@ -56,12 +72,31 @@ class RunDir:
     logs = property(lambda self: self.path / "logs")
     demos = property(lambda self: self.path / "demos")
 
+    def lock(self) -> RunDirLock:
+        """Take the run's lock (the directory must exist); a live launcher holding it is named in the error."""
+        try:
+            fd = os.open(self.path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as error:
+            raise RunDirError(f"cannot lock run directory {self.path}: {error.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunDirError(
+                f"run directory {self.path} is in use by a live launcher (pid {holder}): expected that run to end "
+                "first, or another --run-dir"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        return RunDirLock(fd)
+
     def prepare(self, *, resume: bool = False, force: bool = False) -> None:
         """Check the directory fits a new run (empty, or `force`) or a resumed one; then create the layout."""
         if resume:
             if not self.config_file.is_file():
                 raise RunDirError(f"cannot resume {self.path}: it holds no config.yaml of a run")
-        elif self.path.exists() and any(self.path.iterdir()):
+        elif self.path.exists() and any(entry.name != LOCK_FILE for entry in self.path.iterdir()):
             if not force:
                 raise RunDirError(
                     f"run directory {self.path} is not empty: expected an empty or new directory "

@@ -20,6 +20,7 @@ from trail.learner.checkpoint import list_checkpoints, load_checkpoint
 from trail.learner.learner import Learner
 from trail.metrics import read_metrics
 from trail.recording import RECORDING_FILE, entity_paths, rerun_executable
+from trail.rundir import RunDir
 from trail.tasks.factory import env_from_config
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -175,6 +176,32 @@ def test_a_second_ctrl_c_exits_at_once_and_still_unlinks_shared_memory(tmp_path)
     time.sleep(0.5)
     assert not [pid for pid in pids if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]
     assert _left_in_shm(before) == set()
+
+
+def test_a_sigkilled_launcher_takes_every_role_with_it_and_locks_its_run_while_it_lives(tmp_path, capsys):
+    run, before = tmp_path / "run", _shm()
+    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
+    try:
+        _wait_for(lambda: read_metrics(run / "metrics.jsonl", "actor"), process, "actor rows")
+        config = (run / "config.yaml").read_bytes()
+        for flags in (["--resume", str(run), "--set", "learner.batch_size=8"], ["--config", CI, "--force"]):
+            assert launch_main([*flags, "--run-dir", str(run)] if "--force" in flags else flags) == 2
+            error = capsys.readouterr().err
+            assert error.count("\n") == 1 and f"in use by a live launcher (pid {process.pid})" in error, error
+        assert (run / "config.yaml").read_bytes() == config and (run / "metrics.jsonl").is_file()
+        pids = json.loads((run / "processes.json").read_text())
+        assert set(pids) == {"learner", "actor-0", "actor-1", "evaluator"}
+        process.kill()
+        process.wait(10)
+        deadline = time.monotonic() + 10.0
+        alive = lambda: [name for name, pid in pids.items() if "Z" not in _state(pid)]  # noqa: E731
+        while alive() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert alive() == [], "roles outlived their launcher by 10 s"
+    finally:
+        process.kill()
+    assert _left_in_shm(before) == set()
+    RunDir(run).lock().release()  # the kernel dropped the dead launcher's lock
 
 
 def _state(pid: int) -> str:

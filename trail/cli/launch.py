@@ -125,7 +125,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if config.replay.demos is not None:  # a named dataset must exist before the run dir is touched
             config = with_demo_paths(config, ensure_demos(config, run))  # absolute: resumable from any cwd
+        # A resume or --force on a live run is refused before anything in it changes; a new run locks once
+        # `prepare` has made its directory. The lock lives as long as this process.
+        lock = run.lock() if (args.resume is not None or args.force) and run.path.is_dir() else None
         run.prepare(resume=args.resume is not None, force=args.force)
+        lock = lock or run.lock()
     except (RunDirError, DemoError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
@@ -157,6 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         code = run_local(config, run, resume_from=resume_from, display=display)
     display.say(f"done (exit code {code}); metrics in {run.metrics_file}, checkpoints in {run.checkpoints}")
+    lock.release()
     return code
 
 

@@ -1,0 +1,61 @@
+"""A role process ends with its launcher: no actor, learner or evaluator outlives a killed `trail-launch`.
+
+Under Linux the kernel sends SIGTERM when the parent dies (``PR_SET_PDEATHSIG``); everywhere, a daemon
+thread also watches the parent pid, for platforms without it and for a parent that died before the call.
+SIGTERM's default action ends a role at once; the launcher's own cleanup (and Python's resource tracker,
+once the last role is gone) then removes the run's shared memory.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+POLL_SECONDS = 0.5
+
+
+def _set_parent_death_signal(signum: int) -> bool:
+    """Ask the kernel to send `signum` to this process when its parent dies; False where it cannot."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, signum, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def follow_parent(parent_pid: int | None = None, poll_seconds: float = POLL_SECONDS) -> int | None:
+    """End this process with SIGTERM once `parent_pid` (default: the multiprocessing parent) is gone.
+
+    Returns the pid followed, or None for a process that multiprocessing did not start (nothing to follow).
+    """
+    if parent_pid is None:
+        parent = multiprocessing.parent_process()
+        if parent is None or parent.pid is None:
+            return None
+        parent_pid = parent.pid
+    _set_parent_death_signal(signal.SIGTERM)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_seconds)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    if os.getppid() != parent_pid:  # died before the kernel was asked
+        os.kill(os.getpid(), signal.SIGTERM)
+    threading.Thread(target=watch, name="trail-follow-parent", daemon=True).start()
+    return parent_pid
+
+
+def become_role() -> None:
+    """Set up a process the launcher started: Ctrl-C is the launcher's (it sets `stop`), its death is ours."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    follow_parent()
