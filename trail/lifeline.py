@@ -32,27 +32,22 @@ def _set_parent_death_signal(signum: int) -> bool:
         return False
 
 
-def follow_parent(parent_pid: int | None = None, poll_seconds: float = POLL_SECONDS) -> int | None:
-    """End this process with SIGTERM once `parent_pid` (default: the multiprocessing parent) is gone.
-
-    Returns the pid followed, or None for a process that multiprocessing did not start (nothing to follow).
-    """
-    if parent_pid is None:
-        parent = multiprocessing.parent_process()
-        if parent is None or parent.pid is None:
-            return None
-        parent_pid = parent.pid
+def follow_parent() -> None:
+    """End this process with SIGTERM once its multiprocessing parent is gone (nothing to follow otherwise)."""
+    parent = multiprocessing.parent_process()
+    if parent is None or parent.pid is None:
+        return
+    parent_pid = parent.pid
     _set_parent_death_signal(signal.SIGTERM)
 
     def watch() -> None:
         while os.getppid() == parent_pid:
-            time.sleep(poll_seconds)
+            time.sleep(POLL_SECONDS)
         os.kill(os.getpid(), signal.SIGTERM)
 
     if os.getppid() != parent_pid:  # died before the kernel was asked
         os.kill(os.getpid(), signal.SIGTERM)
     threading.Thread(target=watch, name="trail-follow-parent", daemon=True).start()
-    return parent_pid
 
 
 def become_role() -> None:
