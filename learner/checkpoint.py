@@ -35,7 +35,9 @@ def list_checkpoints(directory: str | Path) -> list[Path]:
     directory = Path(directory)
     if not directory.is_dir():
         return []
-    found = [p for p in directory.iterdir() if p.name.startswith(_PREFIX) and (p / LEARNER_FILE).is_file()]
+    # A `step-abc/` is not one of ours: only `step-<digits>` names count.
+    ours = (p for p in directory.iterdir() if p.name.startswith(_PREFIX) and p.name[len(_PREFIX) :].isdigit())
+    found = [p for p in ours if (p / LEARNER_FILE).is_file()]
     return sorted(found, key=checkpoint_step)
 
 
@@ -107,6 +109,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         state = torch.load(file, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as error:
         reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        if isinstance(error, pickle.UnpicklingError):  # torch's text advises weights_only=False: never take it
+            reason = "it holds something other than tensors and plain data (or is not a torch file at all)"
         raise CheckpointError(f"checkpoint {file} cannot be loaded: {reason}") from None
     if not isinstance(state, dict) or state.get("format") != FORMAT or "learner" not in state:
         raise CheckpointError(f"checkpoint {file} is not a trail checkpoint of format {FORMAT}")

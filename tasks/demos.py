@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import re
 import shutil
+import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -221,6 +222,16 @@ def check_writable(dataset_id: str, root: Path | str | None = None, force: bool 
     path = datasets_root(root) / dataset_id
     if path.exists() and not force:
         raise DemoError(f"dataset {path} already exists; pass --force to replace it")
+    # Before any episode is recorded: the nearest existing folder must take a file (a probe, removed at once).
+    existing = next(parent for parent in path.parents if parent.exists())
+    if not existing.is_dir():
+        raise DemoError(f"cannot write dataset {path}: {existing} is a file, expected a directory")
+    try:
+        descriptor, probe = tempfile.mkstemp(prefix=".trail-probe-", dir=existing)
+    except OSError as error:
+        raise DemoError(f"cannot write dataset {path}: {existing}: {error.strerror}") from None
+    os.close(descriptor)
+    os.unlink(probe)
     return path
 
 

@@ -15,7 +15,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    # No inf or nan anywhere: a learning rate of .inf validates otherwise and kills the learner at step 1.
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class EnvConfig(_Section):
@@ -28,6 +29,18 @@ class EnvConfig(_Section):
     image_size: int = Field(default=64, ge=16, le=512)
     # Steps per episode; the paper evaluates 200-step episodes.
     episode_length: int = Field(default=200, gt=0)
+
+    @model_validator(mode="after")
+    def _task(self) -> EnvConfig:
+        from trail.tasks.registry import TaskError, resolve  # MuJoCo loads here, not with the config module
+
+        options = {"observation": self.observation, "image_size": self.image_size, **self.variant}
+        try:
+            resolve(self.task, {"episode_length": self.episode_length, **options})
+        except TaskError as error:
+            where = "env.task" if str(error).startswith("unknown task") else "env.variant"
+            raise ValueError(f"{where}: {error}") from None
+        return self
 
 
 class AugmentConfig(_Section):
@@ -323,7 +336,8 @@ def config_to_yaml(config: Config) -> str:
 def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     """A config file's sections, on top of the file its top-level ``base:`` names (relative to it), if any."""
     if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r} does not exist: expected a YAML file")
+        what = "is a directory" if path.is_dir() else "does not exist"
+        raise ConfigError(f"config file {str(path)!r} {what}: expected a YAML file")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:

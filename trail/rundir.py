@@ -108,8 +108,11 @@ class RunDir:
                     shutil.rmtree(target)
                 elif target.exists():
                     target.unlink()
-        for directory in (self.path, self.checkpoints, self.logs):
-            directory.mkdir(parents=True, exist_ok=True)
+        try:
+            for directory in (self.path, self.checkpoints, self.logs):
+                directory.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise RunDirError(f"cannot create run directory {self.path}: {error.strerror}") from None
 
     def write_config(self, config: Config) -> None:
         _write_atomic(self.config_file, config_to_yaml(config))

@@ -56,6 +56,9 @@ def test_checkpoints_are_pruned_to_the_last_k_and_a_same_step_save_replaces(tmp_
     save_checkpoint(tmp_path, {"learner": {"steps": 40}, "note": "final"}, keep=2)
     assert load_checkpoint(latest_checkpoint(tmp_path))["note"] == "final"
     assert sorted(os.listdir(tmp_path)) == ["step-000000030", "step-000000040"]  # no temporaries left
+    (tmp_path / "step-abc").mkdir()  # not one of ours, even holding a learner.pt
+    (tmp_path / "step-abc" / "learner.pt").write_bytes(b"")
+    assert [p.name for p in list_checkpoints(tmp_path)] == ["step-000000030", "step-000000040"]
 
 
 def test_truncated_and_non_plain_checkpoints_are_one_line_errors_naming_the_file(tmp_path):
@@ -71,7 +74,12 @@ def test_truncated_and_non_plain_checkpoints_are_one_line_errors_naming_the_file
 
     with open(path, "wb") as file:
         pickle.dump({"format": 1, "learner": Arbitrary()}, file, protocol=2)
-    with pytest.raises(CheckpointError, match="cannot be loaded"):
+    with pytest.raises(CheckpointError, match="cannot be loaded") as error:
         load_checkpoint(tmp_path)
+    assert "weights_only" not in str(error.value)  # torch's advice to load it unsafely is never passed on
+    path.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="cannot be loaded") as error:
+        load_checkpoint(path)
+    assert "weights_only" not in str(error.value) and "\n" not in str(error.value)
     with pytest.raises(CheckpointError, match="no checkpoint"):
         load_checkpoint(tmp_path / "missing")

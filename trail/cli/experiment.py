@@ -59,6 +59,9 @@ def _spec_data(args: argparse.Namespace, out: Path) -> tuple[dict[str, Any], lis
         value = getattr(args, flag)
         if value is not None:
             data[flag] = value
+    for override in args.overrides:
+        if override.partition("=")[0].strip() == "env.task":  # each run's task comes from the matrix
+            raise UsageError(f"--set {override}: the task is the matrix's: expected --tasks LIST instead")
     if args.overrides:
         spec_set = data.get("set") or []
         if isinstance(spec_set, dict):  # a spec's config sections: as section.key=value, so the flags go after

@@ -135,6 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     logger = setup_process_logging(run.logs, "launcher", capture_stderr=False)
     display = StatusDisplay()
+    resume_from = latest_checkpoint(run.checkpoints) if args.resume is not None else None
     run.write_config(config)
     state = run.read_state()
     try:
@@ -144,7 +145,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     state["demos"] = {"train": demos.train, "holdout": demos.holdout}
     run.write_state(state)
-    resume_from = latest_checkpoint(run.checkpoints) if args.resume is not None else None
     if args.resume is not None:
         fresh = f"{run.path} has no checkpoint yet: the learner starts from scratch, keeping the run's files"
         display.say(f"resuming {run.path} from {resume_from}" if resume_from else fresh)
