@@ -12,6 +12,9 @@ timed batch is:
   no weights;
 * gather-shm (diagnostic): the ceiling's gather from trail's own shared-memory table, so trail / gather-shm
   is the sampler's cost over the gather it cannot avoid;
+* trail-uniD (diagnostic): a second trail sampler over the same table that also draws D's agent rows
+  uniformly (`replay.discriminator_rows: uniform`, the learner's default), so trail / trail-uniD is what
+  that draw and gather cost;
 * cpprb: `PrioritizedReplayBuffer(next_of=<every observation key>)` (next observations share the
   observation memory, cpprb's recommended layout for unstacked frames), `sample(batch)` +
   `update_priorities`, if cpprb imports;
@@ -47,6 +50,7 @@ import torch
 
 from trail.config import ReplayConfig
 from trail.replay import LocalReplay, episode_chunks
+from trail.replay.sampler import ReplaySampler
 
 PIXELS = "pixels_front"
 IMAGE = (64, 64, 3)
@@ -110,13 +114,26 @@ class Trail:
         self.storage_bytes = self.replay.tables["agent"].nbytes
         self.batch, self.priorities, self.calls = batch, priorities, 0
 
+    @classmethod
+    def with_uniform_d_rows(cls, trail: Trail) -> Trail:
+        """A second sampler over trail's table that also draws D's agent rows uniformly (the learner's default,
+        `replay.discriminator_rows: uniform`): what that extra draw and gather cost per batch."""
+        config = trail.replay.config.model_copy(update={"discriminator_rows": "uniform"})
+        uniform = cls.__new__(cls)
+        uniform.replay, uniform.storage_bytes = None, None  # trail's table and memory, counted there
+        uniform.sampler = ReplaySampler(config, trail.replay.tables["agent"], discount=0.99)
+        uniform.sampler.refresh()
+        uniform.batch, uniform.priorities, uniform.calls = trail.batch, trail.priorities, 0
+        return uniform
+
     def __call__(self) -> None:
         sampled = self.sampler.sample(self.batch, constraint_size=0)
         self.sampler.update_priorities(sampled.keys, self.priorities[self.calls % len(self.priorities)])
         self.calls += 1
 
     def close(self) -> None:
-        self.replay.close()
+        if self.replay is not None:
+            self.replay.close()
 
 
 def frame_arrays(pool: list[Episode], count: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -284,6 +301,7 @@ def main() -> None:
         "trail": lambda: Trail(pool, count, args.batch, priorities),
         "ceiling": lambda: Ceiling(*frame_arrays(pool, count), args.batch, args.seed),
         "gather-shm": lambda: Ceiling.of(loops["trail"], args.batch, args.seed),
+        "trail-uniD": lambda: Trail.with_uniform_d_rows(loops["trail"]),
         "cpprb": lambda: Cpprb(pool, count, args.batch, priorities),
         "torchrl": lambda: TorchRL(pool, count, args.batch, priorities),
     }
@@ -296,7 +314,7 @@ def main() -> None:
         except Exception as error:  # cpprb and TorchRL are optional references
             skipped[name] = f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
             continue
-        if name != "gather-shm":  # it reads trail's table
+        if name not in ("gather-shm", "trail-uniD"):  # they read trail's table
             memory[name] = {"resident": (resident_bytes() - before) / args.transitions}
         if loops[name].storage_bytes is not None:
             memory[name]["arrays"] = loops[name].storage_bytes / args.transitions
@@ -334,14 +352,15 @@ def main() -> None:
             print(f"{name} array bytes / transition = {arrays:.0f} ({arrays / OBSERVATION_BYTES:.4f} observations)")
 
     ratios: dict[str, float] = {}
-    goals = {"ceiling": 0.75, "cpprb": 1.05, "torchrl": 3.0, "gather-shm": None}
+    goals = {"ceiling": 0.75, "cpprb": 1.05, "torchrl": 3.0, "gather-shm": None, "trail-uniD": None}
     for name, goal in goals.items():
         if "trail" not in rates or name not in rates:
             continue
         ratio = rates["trail"] / rates[name]
         paired = statistics.median(t / o for t, o in zip(rounds["trail"], rounds[name], strict=True))
         ratios[f"trail/{name}"], ratios[f"trail/{name} paired"] = ratio, paired
-        note = f"goal >= {goal}" if goal is not None else "diagnostic: the sampler's own cost over its gather"
+        diagnostics = {"gather-shm": "the sampler's own cost over its gather", "trail-uniD": "D's uniform rows' cost"}
+        note = f"goal >= {goal}" if goal is not None else f"diagnostic: {diagnostics[name]}"
         print(f"ratio trail / {name:<10} = {ratio:.3f}  ({paired:.3f} median of adjacent-round ratios; {note})")
     for name, per in memory.items():
         ratios[f"{name} memory/obs"] = per["resident"] / OBSERVATION_BYTES
