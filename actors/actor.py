@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -105,13 +106,15 @@ class Actor:
         *,
         episode_offset: int = 0,
         report: Callable[[dict[str, Any]], None] | None = None,
+        beat: Callable[[], None] = lambda: None,
     ):
         """`episode_offset` keeps episode ids unique across restarts; `report` gets a stats row after an
-        episode at most every `launch.actor_log_seconds`, and when `run` returns."""
+        episode at most every `launch.actor_log_seconds`, and when `run` returns; `beat` is called on every
+        step and every wait (a `Heartbeat`'s)."""
         self.config, self.actor_id, self.env, self.replay, self.params = config, actor_id, env, replay, params
         if not 0 <= episode_offset < EPISODE_ID_STRIDE:
             raise ValueError(f"episode_offset = {episode_offset}: expected 0 <= offset < {EPISODE_ID_STRIDE}")
-        self.episode_offset, self.report = episode_offset, report
+        self.episode_offset, self.report, self.beat = episode_offset, report, beat
         self._reported = time.monotonic()
         self.networks = ActingNetworks(config, env.observation_space, env.action_space)
         self.rng = np.random.default_rng(seed)
@@ -132,19 +135,21 @@ class Actor:
                 self.networks.load(bundle)
                 self.stats.param_version = self.networks.version
                 self.stats.learner_step = self.networks.learner_step
-            if bundle is not None or not wait or self.networks.version > 0:
+            stopping = self._should_stop is not None and self._should_stop()
+            if bundle is not None or not wait or self.networks.version > 0 or stopping:
                 break
             if time.monotonic() > deadline:
                 raise TimeoutError(f"actor {self.actor_id}: no parameters published within {timeout:.0f} s")
+            self.beat()
             time.sleep(0.01)
         self.stats.version_lag = max(0, self.params.version() - self.networks.version)
         self._steps_since_sync = 0
         return bundle is not None
 
     def run(self, steps: int | None = None, should_stop: Callable[[], bool] | None = None) -> ActorStats:
+        self._should_stop = should_stop
         if self.networks.version == 0:
             self.sync(wait=True)
-        self._should_stop = should_stop
         target = None if steps is None else self.stats.actor_steps + steps
         while (target is None or self.stats.actor_steps < target) and not (should_stop and should_stop()):
             self._episode(target, should_stop)
@@ -169,6 +174,7 @@ class Actor:
         first_step, total, length = 0, 0.0, 0
         done = terminated = False
         while not done:
+            self.beat()
             action = self.networks.act(observation)
             if cfg.noise_sigma > 0:
                 action = action + self.rng.normal(0.0, cfg.noise_sigma, action.shape)
@@ -216,6 +222,12 @@ class Actor:
             except ReplayError:
                 if self._should_stop is not None and self._should_stop():
                     return
+                self.beat()
+
+
+def heartbeat_file(log_dir: str | Path, actor_id: int) -> Path:
+    """The file whose mtime is actor `actor_id`'s heartbeat (``logs/actor-<id>.alive``)."""
+    return Path(log_dir) / f"actor-{actor_id}.alive"
 
 
 def actor_process(config: Config, actor_id: int, replay_handle: Any, params_handle: Any, steps: int | None,
@@ -227,18 +239,19 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
     `results`. With `run_dir` it logs to ``logs/actor-<id>.log``, appends its rows to metrics.jsonl and leaves
     Ctrl-C to the launcher (which sets `stop`).
     """
-    from trail.lifeline import become_role
+    from trail.lifeline import Heartbeat, become_role
     from trail.metrics import MetricsWriter
     from trail.rundir import RunDir
     from trail.tasks.factory import env_from_config
 
     torch.set_num_threads(1)  # one core per actor; the learner gets the rest
-    writer, log = None, None
+    writer, log, beat = None, None, None
     if run_dir is not None:
-        from trail.proclog import setup_process_logging
+        from trail.proclog import record_failure, setup_process_logging
 
         become_role()
         run = RunDir(run_dir)
+        beat = Heartbeat(heartbeat_file(run.logs, actor_id)).beat
         log = setup_process_logging(run.logs, f"actor-{actor_id}")
         writer = MetricsWriter(run.metrics_file)
         log.info("starting: seed %d, episode ids from %d", seed, actor_id * EPISODE_ID_STRIDE + episode_offset)
@@ -246,15 +259,16 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
     env = env_from_config(config.env, seed=seed)
     try:
         actor = Actor(config, actor_id, env, replay, params, seed, episode_offset=episode_offset,
-                      report=writer.write if writer else None)  # fmt: skip
+                      report=writer.write if writer else None, beat=beat or (lambda: None))  # fmt: skip
         stats = actor.run(steps, stop.is_set if stop else None)
         if results is not None:
             results.put(stats.row())
         if log is not None:
             log.info("stopped after %d env steps, %d episodes", stats.actor_steps, stats.episodes)
-    except Exception:
+    except Exception as error:
         if log is not None:
             log.exception("actor failed")
+            record_failure(run.logs, f"actor-{actor_id}", error)
         raise
     finally:
         env.close()

@@ -230,7 +230,7 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     """
     from trail.media import save_media
     from trail.metrics import MetricsWriter
-    from trail.proclog import setup_process_logging
+    from trail.proclog import record_failure, setup_process_logging
     from trail.rundir import RunDir, RunDirError
     from trail.tasks.demos import load_episodes
     from trail.tasks.factory import env_from_config
@@ -267,8 +267,9 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
 
         evaluator.run(stop.is_set, write)
         logger.info("stopped after %d evaluations", evaluator.evaluations)
-    except Exception:
+    except Exception as error:
         logger.exception("evaluator failed")
+        record_failure(run.logs, "evaluator", error)
         raise
     finally:
         for resource in (env, params, metrics):

@@ -1,24 +1,33 @@
 """Run checkpoints: the learner's state (torch, loadable with ``weights_only=True``) and the replay.
 
-Each checkpoint is a directory ``checkpoints/step-<learner step>/`` holding ``learner.pt`` and, when the
-replay is saved with it, ``replay.npz``. It is written under a temporary name, fsynced and renamed, so a
-crash mid-save leaves the previous checkpoints; only the newest ``keep`` are kept.
+Each checkpoint is a directory ``checkpoints/step-<learner step>/`` holding ``learner.pt``, when the replay
+is saved with it ``replay.npz``, and ``manifest.json`` (written last: each file's size and SHA-256, and when
+the save began). It is written under a temporary name, fsynced and renamed, so a crash mid-save leaves the
+previous checkpoints and a ``.step-*.tmp-<pid>`` that `sweep_stale` removes; only the newest ``keep`` are kept.
+A resume takes `newest_good_checkpoint`: the newest whose files still match their manifest.
 """
 
 from __future__ import annotations
 
+import errno
+import hashlib
+import json
 import os
 import pickle
+import re
 import shutil
+import time
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import torch
 
 FORMAT = 1
-LEARNER_FILE, REPLAY_FILE = "learner.pt", "replay.npz"
+LEARNER_FILE, REPLAY_FILE, MANIFEST_FILE = "learner.pt", "replay.npz", "manifest.json"
 _PREFIX = "step-"
+_STALE = re.compile(r"\.step-\d+\.(?:tmp|old)-(\d+)")  # a writer's staging or retired directory, by its pid
 
 
 class CheckpointError(RuntimeError):
@@ -46,6 +55,80 @@ def latest_checkpoint(directory: str | Path) -> Path | None:
     return found[-1] if found else None
 
 
+def checkpoint_time(path: str | Path) -> float:
+    """When the save of a checkpoint began (its manifest's ``time``; a checkpoint without one: its file's mtime)."""
+    path = Path(path)
+    try:
+        return float(json.loads((path / MANIFEST_FILE).read_text())["time"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return (path / LEARNER_FILE).stat().st_mtime
+
+
+def _digest(path: Path) -> str:
+    with open(path, "rb") as file:
+        return hashlib.file_digest(file, "sha256").hexdigest()
+
+
+def verify_checkpoint(path: str | Path) -> str | None:
+    """Why the checkpoint directory `path` cannot be resumed from (one line), or None when every file matches
+    its manifest. One without a manifest (written before there were any) must at least load."""
+    path = Path(path)
+    try:
+        manifest = json.loads((path / MANIFEST_FILE).read_text())
+        files = manifest["files"]
+    except FileNotFoundError:
+        try:
+            load_checkpoint(path)
+        except CheckpointError as error:
+            return str(error)
+        return None
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"{path / MANIFEST_FILE} is unreadable"
+    for name, expected in files.items():
+        file = path / name
+        if not file.is_file():
+            return f"{file} is missing"
+        if file.stat().st_size != expected["bytes"]:
+            return f"{file} has {file.stat().st_size} bytes, its manifest says {expected['bytes']}"
+        if _digest(file) != expected["sha256"]:
+            return f"{file} does not match its manifest's SHA-256"
+    return None
+
+
+def newest_good_checkpoint(directory: str | Path, say: Callable[[str], None] | None = None) -> Path | None:
+    """The newest checkpoint that verifies (None: none does); each newer one passed over is reported to `say`."""
+    for path in reversed(list_checkpoints(directory)):
+        problem = verify_checkpoint(path)
+        if problem is None:
+            return path
+        if say is not None:
+            say(f"checkpoint {path.name} is damaged ({problem}); trying the one before it")
+    return None
+
+
+def sweep_stale(directory: str | Path) -> list[Path]:
+    """Remove the staging and retired directories that killed writers left (their pid gone); returns them."""
+    directory = Path(directory)
+    swept = []
+    for entry in directory.iterdir() if directory.is_dir() else ():
+        match = _STALE.fullmatch(entry.name)
+        if match is None or (int(match.group(1)) != os.getpid() and _alive(int(match.group(1)))):
+            continue
+        shutil.rmtree(entry, ignore_errors=True)
+        swept.append(entry)
+    return swept
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive
+        return True
+    return True
+
+
 def _fsync_dir(path: Path) -> None:
     descriptor = os.open(path, os.O_RDONLY)
     try:
@@ -54,13 +137,39 @@ def _fsync_dir(path: Path) -> None:
         os.close(descriptor)
 
 
+def checkpoint_path(directory: str | Path, step: int) -> Path:
+    """Where the checkpoint of learner step `step` lives under a run's ``checkpoints/``."""
+    return Path(directory) / f"{_PREFIX}{int(step):09d}"
+
+
+def _write_manifest(staging: Path, started: float) -> None:
+    files = {p.name: {"bytes": p.stat().st_size, "sha256": _digest(p)} for p in sorted(staging.iterdir())}
+    with open(staging / MANIFEST_FILE, "w") as file:
+        json.dump({"format": FORMAT, "time": started, "files": files}, file, indent=1)
+        file.flush()
+        os.fsync(file.fileno())
+
+
 def save_checkpoint(directory: str | Path, state: dict[str, Any], replay: Any = None, keep: int = 3) -> Path:
-    """Write `state` (with ``state["learner"]["steps"]``) and optionally the replay; prune to the last `keep`."""
+    """Write `state` (with ``state["learner"]["steps"]``) and optionally the replay; prune to the last `keep`.
+
+    A failed write (a full disk) leaves no partial directory and raises `CheckpointError` in one line."""
+    directory = Path(directory)
+    final = checkpoint_path(directory, state["learner"]["steps"])
+    try:
+        return _save(directory, final, state, replay, keep)
+    except OSError as error:
+        cause = "no space left on the device" if error.errno == errno.ENOSPC else (error.strerror or str(error))
+        newest = latest_checkpoint(directory)
+        kept = f"the newest kept is {newest.name}" if newest else "no checkpoint is kept"
+        raise CheckpointError(f"cannot write checkpoint {final}: {cause}; {kept}") from None
+
+
+def _save(directory: Path, final: Path, state: dict[str, Any], replay: Any, keep: int) -> Path:
     from trail.replay.checkpoint import save_replay
 
-    directory = Path(directory)
+    started = time.time()
     directory.mkdir(parents=True, exist_ok=True)
-    final = directory / f"{_PREFIX}{int(state['learner']['steps']):09d}"
     staging = directory / f".{final.name}.tmp-{os.getpid()}"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
@@ -71,6 +180,7 @@ def save_checkpoint(directory: str | Path, state: dict[str, Any], replay: Any = 
             os.fsync(file.fileno())
         if replay is not None:
             save_replay(replay, staging / REPLAY_FILE)
+        _write_manifest(staging, started)
         _fsync_dir(staging)
         if final.exists():  # a final checkpoint at the step of a periodic one replaces it
             retired = directory / f".{final.name}.old-{os.getpid()}"

@@ -15,7 +15,13 @@ from typing import Any
 import torch
 
 from trail.config import Config, config_to_yaml, constraint_set_size
-from trail.learner.checkpoint import REPLAY_FILE, load_checkpoint, resolve_checkpoint, save_checkpoint
+from trail.learner.checkpoint import (
+    REPLAY_FILE,
+    checkpoint_path,
+    load_checkpoint,
+    resolve_checkpoint,
+    save_checkpoint,
+)
 from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
 from trail.lifeline import become_role
@@ -61,8 +67,13 @@ class LearnerRun:
         self.log.info("resumed from %s at learner step %d, parameter version %d", file.parent, self.learner.steps,
                       self.learner.param_version)  # fmt: skip
 
-    def checkpoint(self) -> None:
+    def checkpoint(self, final: bool = False) -> None:
+        """Save the learner (and replay); a final one at the step of a periodic one reuses it instead."""
         launch = self.config.launch
+        existing = checkpoint_path(self.run.checkpoints, self.learner.steps)
+        if final and existing.is_dir():
+            self.log.info("final checkpoint: %s already holds step %d", existing.name, self.learner.steps)
+            return
         state = {"learner": self.learner.state_dict(), "config": config_to_yaml(self.config)}
         replay = self.replay if launch.checkpoint_replay else None
         start = time.monotonic()
@@ -113,7 +124,7 @@ class LearnerRun:
 def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], replay_handle: Any, params_handle: Any,
                     resume_from: str | None, stop: Any, done: Any, actors_stopped: Any) -> None:  # fmt: skip
     """Spawn entry point: sets `done` when the step budget is reached, checkpoints once `actors_stopped`."""
-    from trail.proclog import setup_process_logging
+    from trail.proclog import record_failure, setup_process_logging
     from trail.rundir import RunDir
 
     become_role()
@@ -143,10 +154,11 @@ def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], repla
             log.info("reached launch.max_learner_steps = %d", config.launch.max_learner_steps)
         if not actors_stopped.wait(config.launch.stop_timeout):
             log.warning("actors still running after %.0f s; checkpointing anyway", config.launch.stop_timeout)
-        job.checkpoint()
+        job.checkpoint(final=True)
         job.writer.close()
-    except Exception:
+    except Exception as error:
         log.exception("learner failed")
+        record_failure(run.logs, "learner", error)
         raise
     finally:
         if replay is not None:

@@ -7,7 +7,7 @@ import multiprocessing
 
 import numpy as np
 
-from trail.metrics import MetricsFollower, MetricsWriter, read_metrics
+from trail.metrics import MetricsFollower, MetricsWriter, read_metrics, rewind, superseded_file
 from trail.status import RunStatus
 
 
@@ -66,3 +66,31 @@ def test_status_counts_a_restarted_actor_s_steps_and_the_version_lag():
     line = status.line()
     assert "learner 40/100" in line and "env 90 steps" in line and "eval success 0.25" in line
     assert "version lag 2" in line  # learner at 5, slowest actor at 3
+
+
+def test_a_writer_ends_a_torn_last_line_so_its_first_row_survives(tmp_path):
+    path = tmp_path / "metrics.jsonl"
+    with MetricsWriter(path) as writer:
+        writer.write({"role": "learner", "learner_step": 1})
+    with open(path, "a") as file:
+        file.write('{"role": "learner", "learner_st')  # the previous run killed mid-row
+    with MetricsWriter(path) as writer:
+        writer.write({"role": "learner", "learner_step": 2})
+    with MetricsWriter(path):  # a whole last line is left as it is
+        pass
+    assert [row["learner_step"] for row in read_metrics(path)] == [1, 2]
+    assert path.read_bytes().count(b"\n") == 3 and path.read_bytes().endswith(b"}\n")
+
+
+def test_rewind_moves_the_rows_after_a_time_and_keeps_them_beside(tmp_path):
+    path = tmp_path / "metrics.jsonl"
+    with MetricsWriter(path) as writer:
+        for step in range(1, 7):
+            writer.write({"time": 100.0 + step, "role": "learner", "learner_step": step})
+    with open(path, "a") as file:
+        file.write('{"time": 107, "role"')
+    assert rewind(path, 103.5) == 4  # steps 4-6 and the torn line
+    assert [row["learner_step"] for row in read_metrics(path)] == [1, 2, 3]
+    assert [row["learner_step"] for row in read_metrics(superseded_file(path))] == [4, 5, 6]
+    assert rewind(path, 103.5) == 0 and rewind(tmp_path / "missing.jsonl", 0.0) == 0
+    assert rewind(path, 0.0) == 3 and read_metrics(path) == [] and len(read_metrics(superseded_file(path))) == 6

@@ -233,6 +233,20 @@ class LaunchConfig(_Section):
     # GPUs for the learner: null = 1 when the cluster has one and learner.device is not cpu, else 0.
     learner_gpus: float | None = Field(default=None, ge=0.0)
     max_restarts: int = Field(default=20, ge=-1)  # Ray restarts per worker (-1: unlimited)
+    # An actor that shows no sign of life (docs/launch.md) for stall_seconds is reported; past
+    # stall_restart_seconds it is killed and started again (null: never).
+    stall_seconds: float = Field(default=60.0, gt=0.0)
+    stall_restart_seconds: float | None = Field(default=300.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _stall(self) -> LaunchConfig:
+        restart = self.stall_restart_seconds
+        if restart is not None and restart <= self.stall_seconds:
+            raise ValueError(
+                f"launch.stall_restart_seconds = {restart:g}: expected more than launch.stall_seconds = "
+                f"{self.stall_seconds:g} (or null)"
+            )
+        return self
 
 
 class RerunConfig(_Section):

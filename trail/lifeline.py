@@ -1,4 +1,5 @@
-"""A role process ends with its launcher: no actor, learner or evaluator outlives a killed `trail-launch`.
+"""A role process ends with its launcher: no actor, learner or evaluator outlives a killed `trail-launch`;
+and an actor shows its launcher it is alive (`Heartbeat`), so a stalled one is seen and restarted.
 
 Under Linux the kernel sends SIGTERM when the parent dies (``PR_SET_PDEATHSIG``); everywhere, a daemon
 thread also watches the parent pid, for platforms without it and for a parent that died before the call.
@@ -16,6 +17,7 @@ import signal
 import sys
 import threading
 import time
+from pathlib import Path
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 POLL_SECONDS = 0.5
@@ -54,3 +56,29 @@ def become_role() -> None:
     """Set up a process the launcher started: Ctrl-C is the launcher's (it sets `stop`), its death is ours."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     follow_parent()
+
+
+class Heartbeat:
+    """A role's sign of life: the mtime of a file it touches at most every `period` seconds, from every loop
+    it turns (stepping, or waiting as the rate limiter tells it); a stopped or hung process stops touching it."""
+
+    def __init__(self, path: str | Path, period: float = 1.0):
+        self.path, self.period = Path(path), period
+        self._last = -float("inf")
+        self.beat()
+
+    def beat(self) -> None:
+        now = time.monotonic()
+        if now - self._last >= self.period:
+            self._last = now
+            self.path.touch()
+
+
+def silent_for(path: str | Path, started: float) -> float:
+    """Seconds since the last beat of the heartbeat at `path`, or since `started` (a time.time() of the role's
+    start) if it has not beaten since."""
+    try:
+        last = max(Path(path).stat().st_mtime, started)
+    except FileNotFoundError:
+        last = started
+    return max(0.0, time.time() - last)

@@ -1,11 +1,15 @@
 """metrics.jsonl: one flat JSON object per line, appended by every process of a run.
 
-Each row is one ``write`` of one line to a file opened with O_APPEND, so rows from concurrent processes
-never interleave; a reader skips a torn last line (a process killed mid-write).
+Each row is one ``write`` of one line to a file opened with O_APPEND, under an flock, so rows from
+concurrent processes never interleave; a reader skips a torn last line (a process killed mid-write), and
+the next writer ends that line before its first row. A resume moves the rows of the work it redoes (written
+after its checkpoint was saved) to ``metrics.superseded.jsonl`` (`rewind`), so no step is counted twice.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import math
 import os
@@ -27,11 +31,24 @@ class MetricsWriter:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        self._fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+        with self._locked():
+            size = os.fstat(self._fd).st_size
+            if size and os.pread(self._fd, 1, size - 1) != b"\n":  # a torn last row: end it, or it takes ours
+                os.write(self._fd, b"\n")
 
     def write(self, row: dict[str, Any]) -> None:
         line = json.dumps({key: _plain(value) for key, value in row.items()}, separators=(",", ":")) + "\n"
-        os.write(self._fd, line.encode())
+        with self._locked():
+            os.write(self._fd, line.encode())
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        fcntl.flock(self._fd, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
 
     def close(self) -> None:
         if self._fd >= 0:
@@ -62,6 +79,45 @@ def read_metrics(path: str | Path, role: str | None = None) -> list[dict[str, An
         return []
     with open(path, "rb") as file:
         return [row for row in _rows(iter(file)) if role is None or row.get("role") == role]
+
+
+def superseded_file(path: str | Path) -> Path:
+    """Where `rewind` keeps the rows it takes out of `path`."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.superseded{path.suffix}")
+
+
+def rewind(path: str | Path, since: float) -> int:
+    """Move every row written after `since` (a time.time(); rows without one, and torn lines, go too) from
+    `path` to `superseded_file(path)`; returns how many moved. Call only while no process writes `path`."""
+    path = Path(path)
+    if not path.is_file():
+        return 0
+    kept, moved = [], []
+    with open(path, "rb") as file:
+        for line in file:
+            try:
+                row = json.loads(line)
+                keep = isinstance(row, dict) and isinstance(row.get("time"), int | float) and row["time"] <= since
+            except ValueError:
+                keep = False
+            (kept if keep else moved).append(line if line.endswith(b"\n") else line + b"\n")
+    if not moved:
+        return 0
+    with open(superseded_file(path), "ab") as file:
+        file.writelines(moved)
+        file.flush()
+        os.fsync(file.fileno())
+    temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(temporary, "wb") as file:
+            file.writelines(kept)
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+    return len(moved)
 
 
 class MetricsFollower:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -37,3 +38,30 @@ def setup_process_logging(log_dir: str | Path, name: str, *, capture_stderr: boo
         os.dup2(descriptor, 2)
         os.close(descriptor)
     return logger
+
+
+def failure_file(log_dir: str | Path, name: str) -> Path:
+    """Where role `name` leaves the one line on why it failed (``logs/<name>.failure``)."""
+    return Path(log_dir) / f"{name}.failure"
+
+
+def record_failure(log_dir: str | Path, name: str, error: BaseException) -> None:
+    """Leave one line on `error` beside the role's log, for its launcher's stderr; never raises (a full disk
+    may be why the role failed: the launcher then names the log alone)."""
+    text = str(error).strip().splitlines()
+    line = f"{type(error).__name__}: {text[0]}" if text else type(error).__name__
+    with contextlib.suppress(OSError):
+        failure_file(log_dir, name).write_text(line[:500] + "\n")
+
+
+def last_failure(log_dir: str | Path, name: str) -> str | None:
+    """The line `record_failure` left for role `name` (None if it left none)."""
+    try:
+        return failure_file(log_dir, name).read_text().strip() or None
+    except OSError:
+        return None
+
+
+def clear_failure(log_dir: str | Path, name: str) -> None:
+    """Forget a previous start's failure line, so a restarted role reports only its own."""
+    failure_file(log_dir, name).unlink(missing_ok=True)

@@ -21,8 +21,8 @@ from trail.config import Config, config_to_yaml, load_config
 
 LOCK_FILE = ".lock"
 # What a run writes (the Rerun recording and its media included); --force removes these and nothing else.
-_OWNED = ("config.yaml", "metrics.jsonl", "processes.json", "run.json", "checkpoints", "logs", "recording.rrd",
-          "media")  # fmt: skip
+_OWNED = ("config.yaml", "metrics.jsonl", "metrics.superseded.jsonl", "processes.json", "run.json", "checkpoints",
+          "logs", "recording.rrd", "media")  # fmt: skip
 
 
 class RunDirError(ValueError):
@@ -44,8 +44,11 @@ class RunDirLock:
 
 def _write_atomic(path: Path, text: str) -> None:
     temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    temporary.write_text(text)
-    os.replace(temporary, path)
+    try:
+        temporary.write_text(text)
+        os.replace(temporary, path)
+    finally:  # a full disk leaves the old file whole and no partial temporary beside it
+        temporary.unlink(missing_ok=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,7 +129,17 @@ class RunDir:
         _write_atomic(self.processes_file, json.dumps(pids, indent=1) + "\n")
 
     def read_state(self) -> dict[str, Any]:
-        return json.loads(self.state_file.read_text()) if self.state_file.is_file() else {}
+        """run.json ({} before the first launch); a torn or foreign one is a one-line `RunDirError`."""
+        if not self.state_file.is_file():
+            return {}
+        expected = "expected the JSON object the launcher writes"
+        try:
+            state = json.loads(self.state_file.read_text())
+        except (OSError, ValueError) as error:
+            raise RunDirError(f"{self.state_file} is unreadable ({error}): {expected}") from None
+        if not isinstance(state, dict):
+            raise RunDirError(f"{self.state_file} holds a JSON {type(state).__name__}: {expected}")
+        return state
 
     def write_state(self, state: dict[str, Any]) -> None:
         _write_atomic(self.state_file, json.dumps(state, indent=1) + "\n")

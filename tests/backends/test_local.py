@@ -86,7 +86,8 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
         process.kill()
     assert process.returncode == 0, output
     assert (
-        "actor-0 was killed by SIGKILL; restarting it" in output and "reached launch.max_learner_steps = 60" in output
+        f"actor-0 was killed by SIGKILL (see {run / 'logs' / 'actor-0.log'}); restarting it" in output
+        and "reached launch.max_learner_steps = 60" in output
     )
     pids = json.loads((run / "processes.json").read_text())
     assert set(pids) == {"learner", "actor-0", "actor-1", "evaluator"} and pids["actor-0"] != killed
@@ -156,7 +157,7 @@ def test_a_dead_learner_stops_the_run_and_says_why(tmp_path):
         output, _ = process.communicate(timeout=120)
     finally:
         process.kill()
-    assert process.returncode == 1 and "the learner was killed by SIGKILL" in output and "learner.log" in output
+    assert process.returncode == 1 and f"trail-launch: error: the learner was killed by SIGKILL (see {run}" in output
     assert _left_in_shm(before) == set()
 
 

@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import pickle
+import subprocess
+import time
 
 import pytest
 import torch
 
 from trail.learner.checkpoint import (
+    MANIFEST_FILE,
     CheckpointError,
+    checkpoint_time,
     latest_checkpoint,
     list_checkpoints,
     load_checkpoint,
+    newest_good_checkpoint,
     save_checkpoint,
+    sweep_stale,
+    verify_checkpoint,
 )
 from trail.learner.learner import Learner
 from trail.synthetic import SyntheticPixels, pixel_spaces
@@ -83,3 +91,64 @@ def test_truncated_and_non_plain_checkpoints_are_one_line_errors_naming_the_file
     assert "weights_only" not in str(error.value) and "\n" not in str(error.value)
     with pytest.raises(CheckpointError, match="no checkpoint"):
         load_checkpoint(tmp_path / "missing")
+
+
+def test_a_damaged_newest_checkpoint_is_passed_over_for_the_newest_that_verifies(tmp_path):
+    for step in (10, 20, 30):
+        save_checkpoint(tmp_path, {"learner": {"steps": step, "weights": torch.full((100,), float(step))}})
+    newest = tmp_path / "step-000000030" / "learner.pt"
+    data = bytearray(newest.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # same size, one bit pattern changed: only the checksum sees it
+    newest.write_bytes(bytes(data))
+    (tmp_path / "step-000000020" / "learner.pt").write_bytes(b"")  # truncated
+    said: list[str] = []
+    assert newest_good_checkpoint(tmp_path, said.append) == tmp_path / "step-000000010"
+    assert "SHA-256" in said[0] and "step-000000030" in said[0] and "0 bytes" in said[1]
+    assert verify_checkpoint(tmp_path / "step-000000010") is None
+    (tmp_path / "step-000000010" / "learner.pt").unlink()
+    assert newest_good_checkpoint(tmp_path) is None
+
+
+def test_a_checkpoint_without_a_manifest_verifies_by_loading(tmp_path):
+    path = save_checkpoint(tmp_path, {"learner": {"steps": 5}})
+    (path / MANIFEST_FILE).unlink()  # as written before manifests existed
+    assert verify_checkpoint(path) is None and checkpoint_time(path) == (path / "learner.pt").stat().st_mtime
+    (path / "learner.pt").write_bytes(b"garbage")
+    assert "cannot be loaded" in verify_checkpoint(path)
+
+
+def test_the_manifest_records_when_the_save_began(tmp_path):
+    before = time.time()
+    path = save_checkpoint(tmp_path, {"learner": {"steps": 5}})
+    assert before <= checkpoint_time(path) <= time.time()
+
+
+def test_stale_staging_directories_of_dead_writers_are_swept_and_live_ones_kept(tmp_path):
+    child = subprocess.Popen(["sleep", "30"])
+    try:
+        gone = tmp_path / ".step-000000040.tmp-999999999"
+        retired = tmp_path / ".step-000000020.old-999999998"
+        live = tmp_path / f".step-000000060.tmp-{child.pid}"
+        for directory in (gone, retired, live):
+            directory.mkdir()
+            (directory / "learner.pt").write_bytes(b"partial")
+        (tmp_path / "notes").mkdir()
+        assert sorted(sweep_stale(tmp_path)) == sorted([gone, retired])
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, "notes"])
+    finally:
+        child.kill()
+        child.wait()
+
+
+def test_a_full_disk_is_one_line_leaving_no_partial_directory_and_the_previous_checkpoint(tmp_path, monkeypatch):
+    save_checkpoint(tmp_path, {"learner": {"steps": 10}})
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full)
+    with pytest.raises(CheckpointError) as error:
+        save_checkpoint(tmp_path, {"learner": {"steps": 20}})
+    message = str(error.value)
+    assert "step-000000020" in message and "no space left" in message and "step-000000010" in message
+    assert "\n" not in message and os.listdir(tmp_path) == ["step-000000010"]

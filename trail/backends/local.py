@@ -19,6 +19,7 @@ import numpy as np
 
 from trail.backends.supervision import Supervisor
 from trail.config import Config
+from trail.proclog import clear_failure
 from trail.rundir import RunDir
 from trail.status import StatusDisplay
 
@@ -64,9 +65,11 @@ class LocalLauncher(Supervisor):
 
     # ---- processes --------------------------------------------------------------------------------------
     def _start(self, name: str, target: Any, args: tuple) -> None:
+        clear_failure(self.run.logs, name)
         process = self.context.Process(target=target, args=args, name=name, daemon=False)
         process.start()
         self.children[name] = _Child(name, process, time.monotonic())
+        self.started_at[name] = time.time()
         self.starts[name] = self.starts.get(name, 0) + 1
         self.run.write_processes({n: c.process.pid for n, c in self.children.items()})
         self.state["starts"] = self.starts
@@ -145,19 +148,22 @@ class LocalLauncher(Supervisor):
         learner = self.children["learner"].process
         if learner.is_alive():
             return None
-        return f"the learner {_exit_reason(learner.exitcode)} (see {self.run.logs / 'learner.log'})"
+        return self._failure("learner", _exit_reason(learner.exitcode))
 
     def _restart_dead(self) -> None:
         for name, child in list(self.children.items()):
             if name == "learner" or child.process.is_alive():
                 continue
-            reason = _exit_reason(child.process.exitcode)
+            reason = self._failure(name, _exit_reason(child.process.exitcode))
             child.process.join()
-            self._say(f"{name} {reason}; restarting it (start {self.starts.get(name, 0) + 1}, see logs/{name}.log)")
+            self._say(f"{reason}; restarting it (start {self.starts.get(name, 0) + 1})")
             if name == "evaluator":
                 self._start_evaluator()
             else:
                 self._start_actor(int(name.split("-")[1]))
+
+    def _kill(self, name: str) -> None:
+        self.children[name].process.kill()  # SIGKILL ends a SIGSTOPped process too
 
     def _shutdown(self, code: int) -> int:
         """Actors and evaluator first (so the learner's final checkpoint sees a still replay), then the learner."""
@@ -180,12 +186,15 @@ class LocalLauncher(Supervisor):
             learner.join()
             return 1
         if code == 0 and learner.exitcode != 0:
-            self._say(f"the learner {_exit_reason(learner.exitcode)} (see {self.run.logs / 'learner.log'})")
+            self.reason = self._failure("learner", _exit_reason(learner.exitcode))
+            self._say(self.reason)
             return 1
         return code
 
 
 def run_local(config: Config, run: RunDir, *, resume_from: Path | None = None, display: StatusDisplay | None = None,
-              ) -> int:  # fmt: skip
-    """Run a prepared run dir (config and demos in place) on this machine; returns the exit code."""
-    return LocalLauncher(config, run, display, resume_from).run_job()
+              ) -> tuple[int, str]:  # fmt: skip
+    """Run a prepared run dir (config and demos in place) on this machine; returns the exit code and why it
+    ended."""
+    launcher = LocalLauncher(config, run, display, resume_from)
+    return launcher.run_job(), launcher.reason

@@ -33,6 +33,7 @@ from trail.backends.ray_cluster import (
 )
 from trail.backends.supervision import Supervisor
 from trail.config import Config
+from trail.proclog import clear_failure
 from trail.rundir import RunDir
 from trail.status import StatusDisplay
 
@@ -40,14 +41,31 @@ from trail.status import StatusDisplay
 _WORKER_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "OMP_WAIT_POLICY")
 
 
+def needed_cpus(config: Config) -> float:
+    """Ray CPUs the run's roles reserve: every actor, the learner, the evaluator and the replay owner."""
+    cfg = config.launch
+    return cfg.actors * cfg.actor_cpus + cfg.learner_cpus + (cfg.actor_cpus if config.eval.episodes else 0) + 0.01
+
+
+def cluster_shortfall(config: Config) -> str | None:
+    """A line on actors the joined cluster's CPUs cannot place now (None if it can place them all). Not a
+    refusal: an autoscaling cluster (docker/ray-cluster.yaml) adds the nodes its pending actors ask for."""
+    have = ray.cluster_resources().get("CPU", 0.0)
+    cfg = config.launch
+    if needed_cpus(config) <= have:
+        return None
+    placed = max(0, math.floor((have - needed_cpus(config) + cfg.actors * cfg.actor_cpus) / cfg.actor_cpus))
+    return (f"launch.actors = {cfg.actors}, but the cluster has {have:g} CPUs now: {placed} actors start at once, "
+            "the rest when its autoscaler adds nodes")  # fmt: skip
+
+
 def start_local_ray(config: Config) -> dict[str, Any]:
     """A private Ray for this run: loopback only, token auth (`LOCAL_RAY_ENV`), enough CPUs for every role."""
-    cfg = config.launch
     # Logical CPUs are scheduling tokens: reserve what the roles ask for, as many processes as the local
     # backend starts on the same cores.
-    needed = cfg.actors * cfg.actor_cpus + cfg.learner_cpus + (cfg.actor_cpus if config.eval.episodes else 0) + 0.01
+    needed = needed_cpus(config)
     context = ray.init(
-        num_cpus=math.ceil(max(needed, os.cpu_count() or 1)), include_dashboard=cfg.ray_dashboard,
+        num_cpus=math.ceil(max(needed, os.cpu_count() or 1)), include_dashboard=config.launch.ray_dashboard,
         dashboard_host="127.0.0.1", log_to_driver=False, configure_logging=False, namespace="trail",
     )  # fmt: skip
     return dict(context.address_info)
@@ -91,6 +109,8 @@ class RayLauncher(Supervisor):
                 ray.init(address=cfg.launch.ray_address, log_to_driver=False, configure_logging=False,
                          namespace="trail")  # fmt: skip
                 self._say(f"joined the Ray cluster at {cfg.launch.ray_address}")
+                if (shortfall := cluster_shortfall(cfg)) is not None:
+                    self._say(shortfall)
             self.flags = Flags.remote()
             self.stop, self.done, self.actors_stopped = (RayEvent(self.flags, n) for n in ("stop", "done", "drained"))
             self._place_learner_and_replay(spaces, random)
@@ -136,6 +156,7 @@ class RayLauncher(Supervisor):
         return worker
 
     def _start(self, name: str, role: str, args: tuple) -> None:
+        clear_failure(self.run.logs, name)
         self.starts[name] = self.starts.get(name, 0) + 1
         worker = self.workers[name]
         try:  # before `run`: an actor's calls execute in order, and `run` returns only at the end
@@ -143,6 +164,7 @@ class RayLauncher(Supervisor):
         except Exception:  # not placed in time, or died at once: the supervision loop sees its `run` fail
             self.pids.pop(name, None)
         self.calls[name] = worker.run.remote(ROLES[role], args)
+        self.started_at[name] = time.time()
         self.run.write_processes(self.pids)
         self.state["starts"] = self.starts
         self.run.write_state(self.state)
@@ -194,7 +216,7 @@ class RayLauncher(Supervisor):
         ended, how = self._finished("learner")
         if not ended:
             return None
-        return f"the learner ended ({how or 'returned'}; see {self.run.logs / 'learner.log'})"
+        return self._failure("learner", f"ended ({how or 'returned'})")
 
     def _restart_dead(self) -> None:
         for name in list(self.calls):
@@ -203,7 +225,8 @@ class RayLauncher(Supervisor):
             ended, how = self._finished(name)
             if not ended:
                 continue
-            self._say(f"{name} ended ({how or 'returned'}); restarting it (start {self.starts.get(name, 0) + 1})")
+            reason = self._failure(name, f"ended ({how or 'returned'})")
+            self._say(f"{reason}; restarting it (start {self.starts.get(name, 0) + 1})")
             if self._dead_for_good(name):
                 del self.workers[name]  # out of restarts: a new worker takes the role
             if name == "evaluator":
@@ -224,6 +247,9 @@ class RayLauncher(Supervisor):
                 time.sleep(0.5)
         return True
 
+    def _kill(self, name: str) -> None:
+        ray.kill(self.workers[name], no_restart=False)  # Ray brings the worker back; its `run` call fails
+
     def _shutdown(self, code: int) -> int:
         """Actors and evaluator first, so the learner's final checkpoint sees a still replay, then the learner."""
         timeout = self.config.launch.stop_timeout
@@ -241,7 +267,8 @@ class RayLauncher(Supervisor):
             return 1
         _, how = self._finished("learner")
         if how:
-            self._say(f"the learner ended with {how} (see {self.run.logs / 'learner.log'})")
+            self.reason = self._failure("learner", f"ended with {how}")
+            self._say(self.reason)
             return 1
         return code
 
@@ -268,6 +295,8 @@ class RayLauncher(Supervisor):
 
 
 def run_ray(config: Config, run: RunDir, *, resume_from: Path | None = None, display: StatusDisplay | None = None,
-            ) -> int:  # fmt: skip
-    """Run a prepared run dir on Ray (a private local instance, or the cluster at `launch.ray_address`)."""
-    return RayLauncher(config, run, display, resume_from).run_job()
+            ) -> tuple[int, str]:  # fmt: skip
+    """Run a prepared run dir on Ray (a private local instance, or the cluster at `launch.ray_address`); returns
+    the exit code and why it ended."""
+    launcher = RayLauncher(config, run, display, resume_from)
+    return launcher.run_job(), launcher.reason

@@ -9,18 +9,21 @@ from __future__ import annotations
 import abc
 import logging
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
 
 from trail.config import Config
 from trail.metrics import MetricsFollower
+from trail.proclog import last_failure
 from trail.rundir import RunDir
 from trail.status import RunStatus, StatusDisplay
 
 log = logging.getLogger("trail.launch")
 _STATE_SECONDS = 10.0
 _POLL_SECONDS = 0.2
+_FULL_DISK_BYTES = 1 << 20  # less free than this, and a role that left no cause is taken to have met a full disk
 
 
 class Supervisor(abc.ABC):
@@ -33,6 +36,8 @@ class Supervisor(abc.ABC):
         self.config, self.run, self.display, self.resume_from = config, run, display, resume_from
         self.state = run.read_state()
         self.starts: dict[str, int] = dict(self.state.get("starts", {}))
+        self.started_at: dict[str, float] = {}  # role name -> time.time() of its current start
+        self.stalled: set[str] = set()  # actors reported as stalled and not heard from since
         self.reason = ""
 
     @abc.abstractmethod
@@ -54,6 +59,10 @@ class Supervisor(abc.ABC):
         """Start again every actor or evaluator that has ended."""
 
     @abc.abstractmethod
+    def _kill(self, name: str) -> None:
+        """End role `name` at once (a stalled actor); `_restart_dead` then starts it again."""
+
+    @abc.abstractmethod
     def _shutdown(self, code: int) -> int:
         """Stop the roles (actors first, then the learner's final checkpoint); the run's exit code."""
 
@@ -71,6 +80,42 @@ class Supervisor(abc.ABC):
         env.close()
         random = cfg.replay.random_episodes * (cfg.env.episode_length + 1) if uses_random_tables(cfg) else 0
         return spaces, random
+
+    def _failure(self, name: str, how: str) -> str:
+        """One line on a role that ended: which, how, the cause it left (`record_failure`) and where its log is."""
+        cause = last_failure(self.run.logs, name)
+        if cause is None and shutil.disk_usage(self.run.path).free < _FULL_DISK_BYTES:
+            cause = f"the disk of {self.run.path} is full"
+        role = "the learner" if name == "learner" else name
+        return f"{role} {how}" + (f": {cause}" if cause else "") + f" (see {self.run.logs / name}.log)"
+
+    def _check_stalls(self) -> None:
+        """Report each actor silent for `launch.stall_seconds` (once per stall); kill one silent past
+        `launch.stall_restart_seconds`, so that it is started again."""
+        from trail.actors.actor import heartbeat_file
+        from trail.lifeline import silent_for
+
+        cfg = self.config.launch
+        for actor_id in range(cfg.actors):
+            name = f"actor-{actor_id}"
+            if name not in self.started_at:
+                continue
+            silent = silent_for(heartbeat_file(self.run.logs, actor_id), self.started_at[name])
+            if silent < cfg.stall_seconds:
+                if name in self.stalled:
+                    self.stalled.discard(name)
+                    self._say(f"{name} is alive again")
+                continue
+            if name not in self.stalled:
+                self.stalled.add(name)
+                self._say(f"{name} has shown no sign of life for {silent:.0f} s (launch.stall_seconds = "
+                          f"{cfg.stall_seconds:g}; see {self.run.logs / name}.log)")  # fmt: skip
+            if cfg.stall_restart_seconds is not None and silent >= cfg.stall_restart_seconds:
+                self._say(f"{name} silent for {silent:.0f} s (launch.stall_restart_seconds = "
+                          f"{cfg.stall_restart_seconds:g}): killing it to start it again")  # fmt: skip
+                self.stalled.discard(name)
+                del self.started_at[name]  # until its next start
+                self._kill(name)
 
     def _say(self, message: str) -> None:
         log.info(message)
@@ -111,6 +156,7 @@ class Supervisor(abc.ABC):
                 self.reason = f"reached launch.max_wall_seconds = {cfg.launch.max_wall_seconds:g}"
             else:
                 self._restart_dead()
+                self._check_stalls()
                 continue
             complete = code == 0  # a budget or the target ended it (not a signal, not a dead learner)
             self.stop.set()

@@ -185,6 +185,7 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
 
     file = resolve_checkpoint(args.checkpoint if args.checkpoint is not None else run.checkpoints)
     learner = load_checkpoint(file)["learner"]
+    run.read_state()  # a torn run.json is refused now, not after the evaluation
     base = args.seed if args.seed is not None else config.eval.seed + FRESH_SEED_OFFSET
     env = env_from_config(evaluated.env, seed=base)
     threads = torch.get_num_threads()

@@ -3,15 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from trail.cli.common import Parser, UsageError, add_set_argument
-from trail.config import ConfigError, config_to_yaml, load_config
+from trail.config import Config, ConfigError, config_to_yaml, load_config
+from trail.rundir import RunDir, RunDirError
 
 PROG = "trail-launch"
+# Local actors beyond this many per core only queue for the CPU (each steps MuJoCo and two network forwards).
+ACTORS_PER_CORE = 4
 
 
 def parser() -> argparse.ArgumentParser:
@@ -61,6 +65,33 @@ def _run_dir(args: argparse.Namespace) -> Path:
     return Path("runs") / time.strftime("%Y%m%d-%H%M%S")
 
 
+def check_actors(config: Config) -> None:
+    """Refuse more actors on this machine (local, or a private Ray) than it can step: `ACTORS_PER_CORE` per core
+    it lets this process use."""
+    if config.launch.ray_address is not None:
+        return  # a joined Ray cluster: its CPUs are compared once it has joined (and it may autoscale)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    limit = ACTORS_PER_CORE * cores
+    if config.launch.actors > limit:
+        raise ValueError(
+            f"launch.actors = {config.launch.actors}: expected at most {limit} on this machine ({ACTORS_PER_CORE} "
+            f"per core, {cores} cores); more actors need a Ray cluster (--backend ray --address)"
+        )
+
+
+def _resume_point(run: RunDir, say: Callable[[str], None]) -> Path | None:
+    """The checkpoint a resume starts from: the newest that verifies (None: the run has none yet)."""
+    from trail.learner.checkpoint import list_checkpoints, newest_good_checkpoint
+
+    chosen = newest_good_checkpoint(run.checkpoints, say)
+    if chosen is None and (found := list_checkpoints(run.checkpoints)):
+        raise RunDirError(
+            f"cannot resume {run.path}: none of its {len(found)} checkpoints verifies: expected one intact "
+            "checkpoint (--force starts over)"
+        )
+    return chosen
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
@@ -78,8 +109,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides.append(f"launch.ray_address={args.address}")
     if args.ray_dashboard:
         overrides.append("launch.ray_dashboard=true")
-    from trail.rundir import RunDir, RunDirError
-
     try:
         path = _run_dir(args)
         run = RunDir(path)
@@ -109,12 +138,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
 
     # torch, MuJoCo and Minari load only now, so --help, --print-config and usage errors stay fast.
-    from trail.backends.local import run_local
     from trail.device import resolve_device
-    from trail.learner.checkpoint import latest_checkpoint
-    from trail.proclog import setup_process_logging
     from trail.rundir import ensure_demos, with_demo_paths
-    from trail.status import StatusDisplay
     from trail.tasks.demos import DemoError
 
     try:
@@ -123,31 +148,66 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: learner.{error}", file=sys.stderr)
         return 2
     try:
+        check_actors(config)
+    except ValueError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    notes: list[str] = []  # said once the display is up
+    try:
         if config.replay.demos is not None:  # a named dataset must exist before the run dir is touched
             config = with_demo_paths(config, ensure_demos(config, run))  # absolute: resumable from any cwd
-        # A resume or --force on a live run is refused before anything in it changes; a new run locks once
-        # `prepare` has made its directory. The lock lives as long as this process.
+        # What a resume reads is checked first (reading is safe beside a live run: its files are replaced
+        # atomically). Then a resume or --force on a live run is refused before anything in it changes; a new
+        # run locks once `prepare` has made its directory. The lock lives as long as this process.
+        state = run.read_state() if args.resume is not None else {}  # a torn run.json: refused here
+        resume_from = _resume_point(run, notes.append) if args.resume is not None else None
         lock = run.lock() if (args.resume is not None or args.force) and run.path.is_dir() else None
         run.prepare(resume=args.resume is not None, force=args.force)
         lock = lock or run.lock()
     except (RunDirError, DemoError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
+    try:
+        code, reason = _run(args, config, run, state, resume_from, notes)
+    except OSError as error:  # a full disk under the launcher's own files: the roles are stopped by now
+        code, reason = 1, f"the launcher stopped the run: {error.strerror or error} ({error.filename or run.path})"
+    if code != 0:
+        print(f"{PROG}: error: {reason}", file=sys.stderr)
+    lock.release()
+    return code
+
+
+def _run(args: argparse.Namespace, config: Config, run: RunDir, state: dict, resume_from: Path | None,
+         notes: list[str]) -> tuple[int, str]:  # fmt: skip
+    """From a checked, locked run directory to the run's end: the exit code and why it ended."""
+    from trail.backends.local import run_local
+    from trail.learner.checkpoint import checkpoint_time, sweep_stale
+    from trail.metrics import rewind, superseded_file
+    from trail.proclog import setup_process_logging
+    from trail.rundir import ensure_demos
+    from trail.status import StatusDisplay
+    from trail.tasks.demos import DemoError
+
     logger = setup_process_logging(run.logs, "launcher", capture_stderr=False)
     display = StatusDisplay()
-    resume_from = latest_checkpoint(run.checkpoints) if args.resume is not None else None
+    for note in notes:
+        display.say(note)
+    for stale in sweep_stale(run.checkpoints):
+        display.say(f"removed {stale.name}, left by a checkpoint writer that was killed")
     run.write_config(config)
-    state = run.read_state()
     try:
         demos = ensure_demos(config, run, workers=2, say=display.say)
     except DemoError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 1
+        return 1, str(error)
     state["demos"] = {"train": demos.train, "holdout": demos.holdout}
-    run.write_state(state)
     if args.resume is not None:
+        state["resumes"] = int(state.get("resumes", 0)) + 1
         fresh = f"{run.path} has no checkpoint yet: the learner starts from scratch, keeping the run's files"
         display.say(f"resuming {run.path} from {resume_from}" if resume_from else fresh)
+        since = checkpoint_time(resume_from) if resume_from is not None else 0.0
+        if moved := rewind(run.metrics_file, since):  # the steps this resume redoes: their old rows go
+            display.say(f"moved {moved} rows written after that checkpoint to {superseded_file(run.metrics_file)}")
+    run.write_state(state)
     cfg = config.launch
     display.say(
         f"run {run.path}: {config.learner.method} on {config.env.task} ({config.env.observation}), "
@@ -157,12 +217,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if config.launch.backend == "ray":
         from trail.backends.ray_launch import run_ray
 
-        code = run_ray(config, run, resume_from=resume_from, display=display)
+        code, reason = run_ray(config, run, resume_from=resume_from, display=display)
     else:
-        code = run_local(config, run, resume_from=resume_from, display=display)
+        code, reason = run_local(config, run, resume_from=resume_from, display=display)
     display.say(f"done (exit code {code}); metrics in {run.metrics_file}, checkpoints in {run.checkpoints}")
-    lock.release()
-    return code
+    return code, reason
 
 
 if __name__ == "__main__":

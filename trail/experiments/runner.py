@@ -20,7 +20,7 @@ from typing import Any, TextIO
 from trail.config import Config, ConfigError, load_config
 from trail.experiments.spec import ExperimentSpec, RunSpec, SpecError
 from trail.metrics import MetricsFollower
-from trail.rundir import RunDir
+from trail.rundir import RunDir, RunDirError
 
 _POLL_SECONDS = 0.5
 _MIN_SECONDS_LEFT = 5.0  # a run with less wall budget left than this counts as finished
@@ -48,7 +48,10 @@ def plan_run(spec: ExperimentSpec, run: RunSpec) -> Plan:
     rundir = RunDir(run.path)
     if not rundir.config_file.is_file():
         return Plan(run, "start", config, spec.budget.wall_seconds, overrides)
-    state = rundir.read_state()
+    try:
+        state = rundir.read_state()
+    except RunDirError as error:
+        raise SpecError(f"{run.label}: {error}") from None
     end = state.get("end") or {}
     spent = float(state.get("wall_seconds", 0.0))
     left = None if spec.budget.wall_seconds is None else spec.budget.wall_seconds - spent

@@ -1,0 +1,68 @@
+"""What every backend's supervisor decides alike: a stalled actor is reported, then killed to be started again."""
+
+from __future__ import annotations
+
+import os
+import time
+
+from trail.actors.actor import heartbeat_file
+from trail.backends.supervision import Supervisor
+from trail.config import validate_config
+from trail.lifeline import Heartbeat, silent_for
+from trail.rundir import RunDir
+
+
+class Watched(Supervisor):
+    """A supervisor without processes: it records what it was asked to kill and says into a list."""
+
+    def __init__(self, config, run):
+        super().__init__(config, run, None, None)
+        self.killed: list[str] = []
+        self.said: list[str] = []
+
+    def _say(self, message: str) -> None:
+        self.said.append(message)
+
+    def _kill(self, name: str) -> None:
+        self.killed.append(name)
+
+    _start_learner = _start_actor = _start_evaluator = _learner_failure = _restart_dead = _shutdown = None
+
+
+def _silent(path, seconds: float) -> None:
+    path.touch()
+    then = time.time() - seconds
+    os.utime(path, (then, then))
+
+
+def test_a_silent_actor_is_reported_once_then_killed_past_the_second_threshold(tmp_path):
+    config = validate_config({"launch": {"actors": 3, "stall_seconds": 5, "stall_restart_seconds": 20}})
+    run = RunDir(tmp_path)
+    run.prepare()
+    watched = Watched(config, run)
+    now = time.time()
+    watched.started_at = {"actor-0": now - 100, "actor-1": now - 100, "actor-2": now - 2}  # actor-2: just started
+    Heartbeat(heartbeat_file(run.logs, 0))
+    _silent(heartbeat_file(run.logs, 1), 8)
+    watched._check_stalls()
+    watched._check_stalls()
+    assert len(watched.said) == 1 and watched.said[0].startswith("actor-1 has shown no sign of life for 8 s")
+    assert watched.killed == []
+    Heartbeat(heartbeat_file(run.logs, 1))  # it wakes up
+    watched._check_stalls()
+    assert watched.said[-1] == "actor-1 is alive again" and watched.killed == []
+    _silent(heartbeat_file(run.logs, 1), 25)
+    watched._check_stalls()
+    assert watched.killed == ["actor-1"] and "killing it to start it again" in watched.said[-1]
+    assert "actor-1" not in watched.started_at  # not judged again until its next start
+    watched._check_stalls()
+    assert watched.killed == ["actor-1"]
+
+
+def test_a_heartbeat_touches_its_file_at_most_once_a_period(tmp_path):
+    path = tmp_path / "actor-0.alive"
+    beat = Heartbeat(path, period=60.0)
+    _silent(path, 30)
+    beat.beat()  # within the period: not touched again
+    assert 29 < silent_for(path, 0.0) < 40
+    assert silent_for(tmp_path / "missing", time.time() - 3) >= 3
