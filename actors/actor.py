@@ -257,6 +257,8 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
         log.info("starting: seed %d, episode ids from %d", seed, actor_id * EPISODE_ID_STRIDE + episode_offset)
     replay, params = replay_handle.connect(), params_handle.connect()  # local or Ray: the handle knows
     env = env_from_config(config.env, seed=seed)
+    if beat is not None:
+        beat()  # starting (the env's renderer, the networks) takes seconds on a loaded machine
     try:
         actor = Actor(config, actor_id, env, replay, params, seed, episode_offset=episode_offset,
                       report=writer.write if writer else None, beat=beat or (lambda: None))  # fmt: skip

@@ -3,14 +3,16 @@
 Per process of the run (the launcher and every process under it, named by processes.json where it can be):
 RSS, its private part (RssAnon: what a leak grows; the replay's shared pages are RssShmem and grow as the
 replay fills, by design), open fds and threads; for the run: its ``/dev/shm`` segments and the disk its
-directory takes. The ratios are each figure at the end over the same figure when the warm-up ends (the
-baseline, measured in the same run). Goals (issue 21): private RSS growth < 10% after the warm-up, fds,
-threads and segments flat.
+directory takes. The ratios are each figure's median over the last `--window` minutes over its median over
+the first `--window` minutes after the warm-up (the baseline, measured in the same run). Goals (issue 21):
+private RSS growth < 10% after the warm-up, fds, threads and segments flat.
 
-    python benchmarks/soak.py --minutes 60 [--warmup 5] [--interval 30] [--json FILE] [--plot PNG] [--set K=V]
+    python benchmarks/soak.py --minutes 60 [--warmup 5] [--interval 30] [--window 5] [--json FILE] [--plot PNG]
+    python benchmarks/soak.py --summarize FILE [--warmup 5] [--window 5] [--plot PNG]   # again, from a --json
 
-The run is the default configuration (the paper's networks) with fewer recorded demonstrations (20 + 5,
-so the hour is spent running) and ``launch.max_wall_seconds`` = the soak's length; --set adds overrides.
+The run is the default configuration (the paper's networks) with fewer recorded demonstrations (20 + 5),
+checkpoints and evaluations every 100 learner steps (`_DEFAULT_SETS`) and ``launch.max_wall_seconds`` = the
+soak's length; --set adds overrides.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import argparse
 import json
 import os
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -27,7 +30,10 @@ from pathlib import Path
 from typing import Any
 
 SHM = Path("/dev/shm")
-_DEFAULT_SETS = ("replay.demo_episodes=20", "replay.holdout_episodes=5")
+# Fewer recorded demonstrations, so the time is spent running; checkpoints (with the replay) and evaluations
+# every 100 learner steps, so the hour goes through them several times at the paper networks' ~0.2 updates/s.
+_DEFAULT_SETS = ("replay.demo_episodes=20", "replay.holdout_episodes=5", "launch.checkpoint_period=100",
+                 "eval.period=100")  # fmt: skip
 
 
 def _status(pid: int) -> dict[str, int]:
@@ -98,6 +104,8 @@ def sample(root: int, run: Path, shm_before: set[str]) -> dict[str, Any]:
             fds = len(os.listdir(f"/proc/{pid}/fd"))
         except OSError:
             continue  # ended between the listing and the read
+        if "VmRSS" not in status:
+            continue  # a zombie: ended, not yet reaped
         processes[_name(pid, roles, root)] = {
             "pid": pid, "rss_kb": status["VmRSS"], "private_kb": status["RssAnon"], "shmem_kb": status["RssShmem"],
             "fds": fds, "threads": status["Threads"],
@@ -112,36 +120,58 @@ def sample(root: int, run: Path, shm_before: set[str]) -> dict[str, Any]:
     }
 
 
-def summarize(samples: list[dict[str, Any]], warmup_end: float, run_end: float) -> dict[str, Any]:
-    """Per role and per run figure: the value when the warm-up ends (baseline), at the end, the max, the ratio.
+def summarize(samples: list[dict[str, Any]], warmup_end: float, run_end: float, window: float) -> dict[str, Any]:
+    """Per role and per run figure: the baseline (the median over the first `window` seconds after the warm-up),
+    the end (the median over the last `window` seconds), min, max and end / baseline. Medians, because the
+    learner's allocator swings its private RSS by a third from one sample to the next; a leak moves the median.
     Samples from `run_end` on (the roles stopping at the budget's end) are left out."""
     after = [s for s in samples if warmup_end <= s["time"] < run_end]
     if len(after) < 2:
         raise SystemExit("soak: fewer than 2 samples after the warm-up: expected a longer --minutes")
-    base, last = after[0], after[-1]
+    window = min(window, (after[-1]["time"] - after[0]["time"]) / 3)
+    first = [s for s in after if s["time"] <= after[0]["time"] + window]
+    last = [s for s in after if s["time"] >= after[-1]["time"] - window]
 
-    def figure(first: float, end: float, values: list[float]) -> dict[str, float]:
-        return {"baseline": first, "end": end, "max": max(values), "min": min(values),
-                "ratio": end / first if first else float("nan")}  # fmt: skip
+    def figure(values: list[float], base: list[float], end: list[float]) -> dict[str, float]:
+        baseline, final = statistics.median(base), statistics.median(end)
+        return {"baseline": baseline, "end": final, "max": max(values), "min": min(values),
+                "ratio": final / baseline if baseline else float("nan")}  # fmt: skip
+
+    def values(group: list[dict[str, Any]], name: str, key: str) -> list[float]:
+        return [s["processes"][name][key] for s in group if name in s["processes"]]
 
     roles: dict[str, Any] = {}
-    for name in base["processes"]:
-        if name not in last["processes"] or name.startswith("other-"):
-            continue
-        series = [s["processes"][name] for s in after if name in s["processes"]]
-        roles[name] = {
-            key: figure(base["processes"][name][key], last["processes"][name][key], [p[key] for p in series])
-            for key in ("rss_kb", "private_kb", "fds", "threads")
-        }
-        roles[name]["restarted"] = len({p["pid"] for p in series}) > 1
-    run = {key: figure(base[key], last[key], [s[key] for s in after]) for key in ("shm_segments", "disk_bytes")}
+    for name in sorted({n for s in after for n in s["processes"] if not n.startswith("other-")}):
+        if not values(first, name, "pid") or not values(last, name, "pid"):
+            continue  # not there for the whole soak
+        roles[name] = {key: figure(values(after, name, key), values(first, name, key), values(last, name, key))
+                       for key in ("rss_kb", "private_kb", "fds", "threads")}  # fmt: skip
+        roles[name]["restarted"] = len(set(values(after, name, "pid"))) > 1
+    run = {key: figure([s[key] for s in after], [s[key] for s in first], [s[key] for s in last])
+           for key in ("shm_segments", "disk_bytes")}  # fmt: skip
     goals = {
         "private_rss_growth_below_10pct": all(r["private_kb"]["ratio"] < 1.10 for r in roles.values()),
         "fds_flat": all(r["fds"]["max"] == r["fds"]["min"] for r in roles.values()),
         "threads_flat": all(r["threads"]["max"] == r["threads"]["min"] for r in roles.values()),
         "shm_segments_flat": run["shm_segments"]["max"] == run["shm_segments"]["min"],
     }
-    return {"roles": roles, "run": run, "goals": goals}
+    return {"roles": roles, "run": run, "goals": goals, "window_seconds": window, "samples_used": len(after)}
+
+
+def report(summary: dict[str, Any]) -> None:
+    """The summary as a table, the goals last."""
+    print(f"{'process':<18}{'private MiB (base -> end, ratio)':>36}{'RSS MiB':>18}{'fds':>12}{'threads':>12}")
+    for name, role in sorted(summary["roles"].items()):
+        private, rss = role["private_kb"], role["rss_kb"]
+        print(f"{name:<18}{private['baseline'] / 1024:>14.0f} -> {private['end'] / 1024:<6.0f} ({private['ratio']:.3f})"
+              f"{rss['baseline'] / 1024:>9.0f} -> {rss['end'] / 1024:<5.0f}"
+              f"{role['fds']['min']:>6}-{role['fds']['max']:<5}{role['threads']['min']:>6}-{role['threads']['max']:<5}"
+              + (" (restarted)" if role["restarted"] else ""))  # fmt: skip
+    shm, disk = summary["run"]["shm_segments"], summary["run"]["disk_bytes"]
+    print(f"/dev/shm segments {shm['min']}-{shm['max']}; run dir {disk['baseline'] / 2**30:.2f} -> "
+          f"{disk['end'] / 2**30:.2f} GiB (max {disk['max'] / 2**30:.2f}); medians over "
+          f"{summary['window_seconds'] / 60:.1f}-minute windows, {summary['samples_used']} samples")  # fmt: skip
+    print("goals: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in summary["goals"].items()))
 
 
 def plot(samples: list[dict[str, Any]], warmup_end: float, path: Path) -> None:
@@ -161,7 +191,8 @@ def plot(samples: list[dict[str, Any]], warmup_end: float, path: Path) -> None:
         axes[1].plot(xs, [p["fds"] for _, p in points], label=name)
         axes[2].plot(xs, [p["threads"] for _, p in points], label=name)
     axes[3].plot(minutes, [s["shm_segments"] for s in samples], label="/dev/shm segments")
-    axes[3].plot(minutes, [s["disk_bytes"] / 2**30 for s in samples], label="run dir, GiB")
+    if any(s.get("disk_bytes") for s in samples):
+        axes[3].plot(minutes, [s["disk_bytes"] / 2**30 for s in samples], label="run dir, GiB")
     titles = ("private RSS (MiB)", "open fds", "threads", "run: shm segments, disk GiB")
     for axis, title in zip(axes, titles, strict=True):
         axis.axvline((warmup_end - start) / 60, color="grey", linestyle=":")
@@ -173,16 +204,40 @@ def plot(samples: list[dict[str, Any]], warmup_end: float, path: Path) -> None:
     figure.savefig(path, dpi=80)
 
 
+def _summarize_saved(path: Path, args: argparse.Namespace) -> int:
+    saved = json.loads(path.read_text())
+    samples, before = saved["samples"], saved["summary"]
+    started, minutes = samples[0]["time"], before["minutes"]
+    summary = summarize(samples, started + args.warmup * 60, started + minutes * 60 - min(args.interval, 30.0),
+                        args.window * 60)  # fmt: skip
+    kept = ("exit_code", "shm_left_after", "load_before", "load_after", "minutes", "command")
+    summary.update({key: before[key] for key in kept})
+    report(summary)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"summary": summary, "samples": samples}, indent=1) + "\n")
+    if args.plot:
+        plot(samples, started + args.warmup * 60, Path(args.plot))
+    return 0 if summary["exit_code"] == 0 and all(summary["goals"].values()) and not summary["shm_left_after"] else 1
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--warmup", type=float, default=5.0, help="minutes before the baseline (default 5)")
     parser.add_argument("--interval", type=float, default=30.0, help="seconds between samples (default 30)")
-    parser.add_argument("--run-dir", help="where the run writes (default: a temporary directory, removed)")
+    parser.add_argument("--window", type=float, default=5.0, help="minutes each median spans (default 5)")
+    parser.add_argument("--summarize", metavar="FILE", help="only summarize, print and plot the samples of a --json")
+    parser.add_argument(
+        "--run-dir",
+        help="where the run (DIR/run) and every sample as it is taken "
+        "(DIR/soak-samples.jsonl) go (default: a temporary directory, removed)",
+    )
     parser.add_argument("--json", metavar="FILE", help="write the samples and the summary here")
     parser.add_argument("--plot", metavar="PNG", help="write a plot of the series here")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="K=V")
     args = parser.parse_args()
+    if args.summarize:
+        return _summarize_saved(Path(args.summarize), args)
     if not 0 < args.warmup < args.minutes:
         parser.error(f"--warmup {args.warmup:g}: expected more than 0 and less than --minutes ({args.minutes:g})")
     scratch = None if args.run_dir else tempfile.mkdtemp(prefix="trail-soak-")
@@ -205,6 +260,8 @@ def main() -> int:
                 started = time.time()  # the roles are up: the soak's clock starts
             if started is not None:
                 samples.append(sample(launcher.pid, run, shm_before))
+                with open(run.parent / "soak-samples.jsonl", "a") as kept:  # so that no crash loses the hour
+                    kept.write(json.dumps(samples[-1]) + "\n")
                 print(f"[soak] {(time.time() - started) / 60:5.1f} min: " + ", ".join(
                     f"{n} {p['private_kb'] // 1024} MiB/{p['fds']} fd/{p['threads']} thr"
                     for n, p in sorted(samples[-1]["processes"].items()) if not n.startswith("other-")
@@ -220,22 +277,13 @@ def main() -> int:
     if started is None:
         raise SystemExit(f"soak: the run never started its roles (exit code {code}; see {log.name})")
     left = sorted(set(os.listdir(SHM)) - shm_before)
-    summary = summarize(samples, started + args.warmup * 60, started + args.minutes * 60 - min(args.interval, 30.0))
+    summary = summarize(samples, started + args.warmup * 60, started + args.minutes * 60 - min(args.interval, 30.0),
+                        args.window * 60)  # fmt: skip
     summary.update({"exit_code": code, "shm_left_after": left, "load_before": load_before,
                     "load_after": os.getloadavg(), "minutes": args.minutes, "command": command})  # fmt: skip
     print(f"\nexit code {code}; /dev/shm entries left after the run: {len(left)}; load average before "
           f"{load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}")  # fmt: skip
-    print(f"{'process':<18}{'private MiB (base -> end, ratio)':>36}{'RSS MiB':>18}{'fds':>12}{'threads':>12}")
-    for name, role in sorted(summary["roles"].items()):
-        private, rss = role["private_kb"], role["rss_kb"]
-        print(f"{name:<18}{private['baseline'] / 1024:>14.0f} -> {private['end'] / 1024:<6.0f} ({private['ratio']:.3f})"
-              f"{rss['baseline'] / 1024:>9.0f} -> {rss['end'] / 1024:<5.0f}"
-              f"{role['fds']['min']:>6}-{role['fds']['max']:<5}{role['threads']['min']:>6}-{role['threads']['max']:<5}"
-              + (" (restarted)" if role["restarted"] else ""))  # fmt: skip
-    shm, disk = summary["run"]["shm_segments"], summary["run"]["disk_bytes"]
-    print(f"/dev/shm segments {shm['min']}-{shm['max']}; run dir {disk['baseline'] / 2**30:.2f} -> "
-          f"{disk['end'] / 2**30:.2f} GiB (max {disk['max'] / 2**30:.2f})")  # fmt: skip
-    print("goals: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in summary["goals"].items()))
+    report(summary)
     if args.json:
         Path(args.json).write_text(json.dumps({"summary": summary, "samples": samples}, indent=1) + "\n")
     if args.plot:

@@ -158,11 +158,22 @@ def save_checkpoint(directory: str | Path, state: dict[str, Any], replay: Any = 
     final = checkpoint_path(directory, state["learner"]["steps"])
     try:
         return _save(directory, final, state, replay, keep)
-    except OSError as error:
-        cause = "no space left on the device" if error.errno == errno.ENOSPC else (error.strerror or str(error))
+    except (OSError, RuntimeError) as error:  # torch's zip writer reports a full disk as a RuntimeError
         newest = latest_checkpoint(directory)
+        full = (isinstance(error, OSError) and error.errno == errno.ENOSPC) or _no_room(directory, newest)
+        if not full and not isinstance(error, OSError):
+            raise
+        cause = "no space left on the device" if full else (error.strerror or str(error))
         kept = f"the newest kept is {newest.name}" if newest else "no checkpoint is kept"
         raise CheckpointError(f"cannot write checkpoint {final}: {cause}; {kept}") from None
+
+
+def _no_room(directory: Path, newest: Path | None) -> bool:
+    """Whether the disk under `directory` lacks the room for another checkpoint the size of `newest` (64 MiB
+    at least)."""
+    size = sum(p.stat().st_size for p in newest.iterdir()) if newest is not None else 0
+    existing = next(p for p in (directory, *directory.parents) if p.exists())
+    return shutil.disk_usage(existing).free < max(size, 64 << 20)
 
 
 def _save(directory: Path, final: Path, state: dict[str, Any], replay: Any, keep: int) -> Path:

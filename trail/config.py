@@ -229,6 +229,10 @@ class LaunchConfig(_Section):
     ray_address: str | None = None
     ray_dashboard: bool = False
     actor_cpus: float = Field(default=1.0, gt=0.0)  # Ray CPUs reserved per actor worker (and the evaluator)
+    # Ray: "any" puts actors wherever CPUs are free; "apart" prefers nodes other than the learner's (it keeps
+    # its cores, and chunks cross the network to the replay owner), falling back to its node when no other
+    # has room, or after the actor's node is lost.
+    actor_placement: Literal["any", "apart"] = "any"
     learner_cpus: float = Field(default=1.0, gt=0.0)
     # GPUs for the learner: null = 1 when the cluster has one and learner.device is not cpu, else 0.
     learner_gpus: float | None = Field(default=None, ge=0.0)

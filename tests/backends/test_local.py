@@ -105,6 +105,7 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
                                                           abs=1e-4) for r in learner)  # fmt: skip
     assert any(r["role"] == "evaluator" and 0.0 <= r["eval_success"] <= 1.0 for r in rows)
     assert [p.name for p in list_checkpoints(run / "checkpoints")] == [f"step-{s:09d}" for s in (20, 40, 60)]
+    assert "final checkpoint: step-000000060 already holds step 60" in (run / "logs" / "learner.log").read_text()
     for name in ("learner", "actor-0", "actor-1", "evaluator"):
         lines = (run / "logs" / f"{name}.log").read_text().splitlines()
         assert lines and all(line.startswith(f"{name} ") for line in lines), name

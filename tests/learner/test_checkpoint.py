@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import os
 import pickle
+import shutil
 import subprocess
 import time
 
@@ -152,3 +153,21 @@ def test_a_full_disk_is_one_line_leaving_no_partial_directory_and_the_previous_c
     message = str(error.value)
     assert "step-000000020" in message and "no space left" in message and "step-000000010" in message
     assert "\n" not in message and os.listdir(tmp_path) == ["step-000000010"]
+
+
+def test_torch_s_runtime_error_on_a_full_disk_is_the_same_one_line_and_other_errors_pass(tmp_path, monkeypatch):
+    save_checkpoint(tmp_path, {"learner": {"steps": 10}})
+
+    def zip_writer_failed(*args, **kwargs):
+        raise RuntimeError("[enforce fail at inline_container.cc:664] . PytorchStreamWriter failed writing file")
+
+    monkeypatch.setattr(torch, "save", zip_writer_failed)
+    free = {"bytes": 1 << 20}
+    real = shutil.disk_usage
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: real(path)._replace(free=free["bytes"]))
+    with pytest.raises(CheckpointError, match="step-000000020: no space left on the device"):
+        save_checkpoint(tmp_path, {"learner": {"steps": 20}})
+    free["bytes"] = 1 << 40  # room enough: not a full disk, so torch's own error is not renamed
+    with pytest.raises(RuntimeError, match="PytorchStreamWriter"):
+        save_checkpoint(tmp_path, {"learner": {"steps": 20}})
+    assert os.listdir(tmp_path) == ["step-000000010"]

@@ -102,7 +102,8 @@ class LocalLauncher(Supervisor):
     def _on_signal(self, signum: int, frame: object) -> None:
         self.interrupts += 1
         if self.interrupts == 1:
-            self.reason = f"{signal.Signals(signum).name} received"
+            if not self.stop.is_set():  # a signal during the stop does not rename why the run ended
+                self.reason = f"{signal.Signals(signum).name} received"
             self.stop.set()
             if self.display is not None:
                 self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")

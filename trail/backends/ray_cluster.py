@@ -196,7 +196,9 @@ class RayReplayHandle:
             replay = self.local.connect(discount=discount, seed=seed)
             for storage in replay.tables.values():
                 storage.untrack()  # a killed worker's own resource tracker must not unlink the owner's replay
+            log.info("replay: the shared memory of this node (the replay owner's)")
             return replay
+        log.info("replay: chunks go to the replay owner on node %s", self.node)
         return RemoteReplay(self.owner)
 
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import ray
 from ray.util.placement_group import placement_group, remove_placement_group
-from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy, PlacementGroupSchedulingStrategy
 
 from trail.backends.local import EPISODES_PER_START, process_seed
 from trail.backends.ray_cluster import (
@@ -87,7 +87,8 @@ class RayLauncher(Supervisor):
     def _on_signal(self, signum: int, frame: object) -> None:
         self.interrupts += 1
         if self.interrupts == 1 and self.stop is not None:
-            self.reason = f"{signal.Signals(signum).name} received"
+            if not self.stop.is_set():  # a signal during the stop does not rename why the run ended
+                self.reason = f"{signal.Signals(signum).name} received"
             self.stop.set()
             if self.display is not None:
                 self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")
@@ -111,10 +112,12 @@ class RayLauncher(Supervisor):
                 self._say(f"joined the Ray cluster at {cfg.launch.ray_address}")
                 if (shortfall := cluster_shortfall(cfg)) is not None:
                     self._say(shortfall)
-            self.flags = Flags.remote()
-            self.stop, self.done, self.actors_stopped = (RayEvent(self.flags, n) for n in ("stop", "done", "drained"))
             self._place_learner_and_replay(spaces, random)
-            self.params = RayParametersHandle(ParameterServer.remote())
+            # The run's own state lives beside the learner, never on an actor node that may be lost.
+            beside = {"scheduling_strategy": PlacementGroupSchedulingStrategy(self.group, 1)}
+            self.flags = Flags.options(**beside).remote()
+            self.stop, self.done, self.actors_stopped = (RayEvent(self.flags, n) for n in ("stop", "done", "drained"))
+            self.params = RayParametersHandle(ParameterServer.options(**beside).remote())
             self.recorder = self._recorder()
             return self.supervise(spaces)
         finally:
@@ -174,10 +177,21 @@ class RayLauncher(Supervisor):
         start = self.starts.get(name, 0)
         seed = process_seed(self.config.launch.seed, actor_id, start)
         if name not in self.workers:
-            self._worker(name, {"num_cpus": self.config.launch.actor_cpus})
+            self._worker(name, {"num_cpus": self.config.launch.actor_cpus, **self._actor_placement(actor_id)})
         args = (self.config, actor_id, self.replay, self.params, None, seed, None, self.stop, self._run_dir,
                 start * EPISODES_PER_START)  # fmt: skip
         self._start(name, "actor", args)
+
+    def _actor_placement(self, actor_id: int) -> dict[str, Any]:
+        """Ray options that keep actor `actor_id` off the learner's node (`launch.actor_placement: apart`):
+        a soft affinity to one of the other live nodes, taken in turn; {} with "any" or no other node."""
+        if self.config.launch.actor_placement != "apart":
+            return {}
+        others = sorted(n["NodeID"] for n in ray.nodes() if n["Alive"] and n["NodeID"] != self.replay.node)
+        if not others:
+            return {}
+        node = others[actor_id % len(others)]
+        return {"scheduling_strategy": NodeAffinitySchedulingStrategy(node_id=node, soft=True)}
 
     def _start_evaluator(self) -> None:
         if "evaluator" not in self.workers:

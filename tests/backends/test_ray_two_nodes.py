@@ -1,0 +1,83 @@
+"""`trail-launch --backend ray` joining a simulated two-node cluster (two raylets on loopback, token auth):
+actors on the node without the learner send their chunks through the replay owner; when that node's raylet
+is killed mid-run they come back on the surviving node and the run completes. Slow: the test docs/cluster.md
+rests on."""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from tests.backends.test_local import CI, ROOT, _left_in_shm, _shm, _wait_for
+from tests.backends.test_ray import LOOPBACK, _listening
+from trail.metrics import read_metrics
+
+pytest.importorskip("ray", reason="the Ray backend needs `pip install -e .[ray]`")
+pytestmark = pytest.mark.slow
+HELPER = Path(__file__).with_name("two_node_cluster.py")
+
+
+def _under(pid: int, root: int) -> bool:
+    try:
+        return any(parent.pid == root for parent in psutil.Process(pid).parents())
+    except psutil.NoSuchProcess:
+        return False
+
+
+def test_actors_on_a_second_node_come_back_on_the_first_when_its_raylet_is_killed(tmp_path):
+    env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(16),
+           "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # fmt: skip
+    run, before = tmp_path / "run", _shm()
+    # The learner's 3 CPUs fit only the head, which also has room for both actors (0.5 each) once the worker
+    # node is gone.
+    cluster = subprocess.Popen([sys.executable, str(HELPER), "6", "2"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               text=True, env=env)  # fmt: skip
+    try:
+        info = json.loads(cluster.stdout.readline())
+        # Without the cluster's token a driver is refused.
+        stranger = {k: v for k, v in env.items() if k != "RAY_AUTH_TOKEN"} | {"RAY_AUTH_TOKEN": "0" * 32}
+        refused = subprocess.run([sys.executable, "-c", f"import ray; ray.init(address={info['address']!r})"],
+                                 env=stranger, capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert refused.returncode != 0
+        process = subprocess.Popen(
+            [sys.executable, "-m", "trail.cli.launch", "--backend", "ray", "--address", info["address"], "--config",
+             CI, "--actors", "2", "--run-dir", str(run), "--set", "launch.actor_placement=apart", "--set",
+             "launch.max_learner_steps=200", "--set", "launch.learner_cpus=3", "--set", "launch.actor_cpus=0.5"],
+            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        try:
+            stepping = lambda: {r["actor_id"] for r in read_metrics(run / "metrics.jsonl", "actor") if r["actor_steps"]}  # noqa: E731
+            _wait_for(lambda: stepping() == {0, 1}, process, "both actors stepping", timeout=300)
+            pids = json.loads((run / "processes.json").read_text())
+            assert _under(pids["actor-0"], info["worker_raylet"]) and _under(pids["actor-1"], info["worker_raylet"])
+            assert not _under(pids["learner"], info["worker_raylet"])
+            sockets = _listening(cluster.pid)
+            assert "raylet" in {name for _, _, name in sockets}
+            assert {ip for ip, _, _ in sockets} <= LOOPBACK, sorted(sockets)
+            killed_at = time.time()
+            os.kill(info["worker_raylet"], signal.SIGKILL)
+            output, _ = process.communicate(timeout=600)
+        finally:
+            process.kill()
+        assert process.returncode == 0, output
+        end = json.loads((run / "run.json").read_text())["end"]
+        assert end["complete"] is True and end["learner_step"] == 200, end
+        for actor_id in (0, 1):
+            log = (run / "logs" / f"actor-{actor_id}.log").read_text()
+            remote = log.index(f"chunks go to the replay owner on node {info['head_node']}")
+            assert log.index("replay: the shared memory of this node", remote) > remote  # came back on the head
+        after = [r for r in read_metrics(run / "metrics.jsonl", "actor") if r["time"] > killed_at + 1.0]
+        assert {r["actor_id"] for r in after if r["actor_steps"] > 0} == {0, 1}
+    finally:
+        cluster.stdin.close()
+        cluster.wait(120)
+    assert _left_in_shm(before) == set()
