@@ -29,13 +29,20 @@ transition is the resident-set growth while filling (storage plus the sampler's 
 transitions; trail's and the ceiling's array bytes are printed as well. One observation is 64*64*3 + 4*39
 = 12444 bytes.
 
+`--parts` then times trail's parts per batch (µs, wall-clock wrappers around the sampler's functions) in a
+loop that alternates trail with gather-shm, so that trail's work runs after a gather as in the timed rounds;
+the wrappers add a little to each part. Load averages are printed at the start and the end (in `--json`:
+`load_average_start`, `load_average`): the figures are only meaningful on an otherwise idle machine.
+
     MUJOCO_GL=egl python benchmarks/replay_sample.py [--transitions 100000] [--batch 256] [--rounds 21]
-        [--steps 40] [--json PATH]
+        [--steps 40] [--parts] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import functools
 import json
 import os
 import platform
@@ -49,7 +56,7 @@ import numpy as np
 import torch
 
 from trail.config import ReplayConfig
-from trail.replay import LocalReplay, episode_chunks
+from trail.replay import LocalReplay, episode_chunks, index, sampler, storage, sum_tree
 from trail.replay.sampler import ReplaySampler
 
 PIXELS = "pixels_front"
@@ -268,6 +275,61 @@ def timed(fn: Callable[[], None], steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def time_parts(trail: Trail, gather: Ceiling, batches: int) -> dict[str, float]:
+    """Microseconds per batch of trail's parts, timed after a gather-shm batch each time (see the module doc)."""
+    spent: dict[str, float] = collections.defaultdict(float)
+    parts = {
+        "refresh (commit log)": (sampler.ReplaySampler, "refresh"),
+        "sum tree draw": (sum_tree.SumTree, "draw"),
+        "frame gathers (s, s')": (sampler, "_gather"),
+        "seqlock reserved()": (storage.EpisodeStorage, "reserved"),
+        "priority update (index)": (index.TableIndex, "update"),
+        "sum tree update": (sum_tree.SumTree, "update"),
+        "sample": (sampler.ReplaySampler, "sample"),
+        "update_priorities": (sampler.ReplaySampler, "update_priorities"),
+    }
+    originals = {name: getattr(owner, attribute) for name, (owner, attribute) in parts.items()}
+
+    def timer(name: str, function: Callable) -> Callable:
+        @functools.wraps(function)
+        def timed_call(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent[name] += time.perf_counter() - start
+
+        return timed_call
+
+    for name, (owner, attribute) in parts.items():
+        setattr(owner, attribute, timer(name, originals[name]))
+    try:
+        for _ in range(20):
+            trail()
+            gather()
+        spent.clear()
+        total = 0.0
+        for _ in range(batches):
+            start = time.perf_counter()
+            trail()
+            total += time.perf_counter() - start
+            gather()  # trail's next batch starts after a gather, as in the rounds
+    finally:
+        for name, (owner, attribute) in parts.items():
+            setattr(owner, attribute, originals[name])
+    per = {name: seconds / batches * 1e6 for name, seconds in spent.items()}
+    per["priority update (index)"] -= per["sum tree update"]  # the index's checks, without the tree
+    per["sample: the rest (weights, records, actions, Batch)"] = (
+        per.pop("sample") - per["refresh (commit log)"] - per["sum tree draw"] - per["frame gathers (s, s')"]
+        - per["seqlock reserved()"]
+    )  # fmt: skip
+    per["update_priorities: the rest"] = (
+        per.pop("update_priorities") - per["priority update (index)"] - per["sum tree update"]
+    )
+    per["trail's whole batch (sample + update_priorities)"] = total / batches * 1e6
+    return per
+
+
 def versions() -> dict[str, str]:
     found = {"numpy": np.__version__, "torch": torch.__version__}
     for name in ("cpprb", "torchrl", "tensordict"):
@@ -288,11 +350,14 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=40, help="batches per implementation per round")
     parser.add_argument("--warmup", type=int, default=20, help="untimed batches per implementation")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--parts", action="store_true", help="then time trail's parts per batch")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
     if args.transitions % EPISODE_STEPS:
         parser.error(f"--transitions must be a multiple of the episode length, {EPISODE_STEPS}")
     count = args.transitions // EPISODE_STEPS
+    load_start = os.getloadavg()
+    print(f"load average at the start {load_start[0]:.2f} {load_start[1]:.2f} {load_start[2]:.2f} (1, 5, 15 min)")
 
     pool = episode_pool(8, args.seed)
     priorities = np.random.default_rng(args.seed + 1).random((64, args.batch))
@@ -327,7 +392,11 @@ def main() -> None:
             rounds[name].append(timed(loops[name], args.steps))
     rates = {name: statistics.median(values) for name, values in rounds.items()}
 
-    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
+    load = os.getloadavg()
+    print(
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f}"
+        f" {load[2]:.2f} (1, 5, 15 min; {load_start[0]:.2f} at the start)"
+    )
     print(", ".join(f"{k} {v}" for k, v in versions().items()))
     tuning = " ".join(f"{k}={v}" for k, v in sorted(os.environ.items()) if k.startswith("MALLOC_"))
     print(f"glibc malloc: {tuning or 'defaults'} (cpprb allocates its batch anew each sample, so this moves it)")
@@ -370,12 +439,19 @@ def main() -> None:
             f"trail memory per transition / one observation = {ratios['trail storage/obs']:.4f} (shared table),"
             f" {ratios['trail memory/obs']:.4f} (resident, with the sampler's index)  (goal <= 1.05)"
         )
+    parts: dict[str, float] = {}
+    if args.parts and "trail" in loops and "gather-shm" in loops:
+        parts = time_parts(loops["trail"], loops["gather-shm"], 20 * args.steps)
+        print("trail's parts, µs per batch (wrapped; each timed after a gather-shm batch):")
+        for name, micros in parts.items():
+            print(f"  {name:<52}{micros:8.1f}")
     if args.json is not None:
         record = {
             "transitions": args.transitions,
             "batch": args.batch,
             "versions": versions(),
-            "load_average": os.getloadavg()[0],
+            "load_average": load[0],
+            "load_average_start": load_start[0],
             "malloc_env": {k: v for k, v in os.environ.items() if k.startswith("MALLOC_")},
             "batches_per_s": rates,
             "transitions_per_s": {name: rate * args.batch for name, rate in rates.items()},
@@ -384,6 +460,7 @@ def main() -> None:
             "observation_bytes": OBSERVATION_BYTES,
             "ratios": ratios,
             "skipped": skipped,
+            "parts_us": parts,
         }
         args.json.write_text(json.dumps(record, indent=2) + "\n")
     for loop in loops.values():

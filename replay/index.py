@@ -13,9 +13,12 @@ import dataclasses
 import numpy as np
 
 from trail.replay.storage import FINAL, FRAME, EpisodeStorage
-from trail.replay.sum_tree import SumTree
+from trail.replay.sum_tree import Draw, SumTree
 
 PRIORITY_EPSILON = 1e-6  # keeps a transition with zero TD error sampleable
+# Columns of `TableIndex.record`. BOOTSTRAP is k, the steps to the bootstrap state s_{t+k} (k <= N), or 0 when
+# the episode terminated within the window: the bootstrap discount is gamma^k, or 0.
+READY_POSITION, NEXT, BOOTSTRAP = 0, 1, 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,7 +39,11 @@ class TableIndex:
     def __init__(self, storage: EpisodeStorage, n_step: int, early_frames: int, alpha: float, uniform: bool = False):
         capacity = storage.capacity
         self.storage, self.n_step, self.early_frames, self.alpha = storage, n_step, early_frames, alpha
-        self.next = np.full(capacity, -1, np.int64)  # slot of the next frame of the same episode
+        # One row per slot, so a sampled batch's bookkeeping is one gather: the frame's absolute position while
+        # the slot is a ready transition (else -1), the slot of the next frame of the same episode (else -1),
+        # and the bootstrap code of its N-step window (`BOOTSTRAP`).
+        self.record = np.full((capacity, 3), -1, np.int64)
+        self.next = self.record[:, NEXT]
         self.position = np.full(capacity, -1, np.int64)  # absolute position of the frame a slot holds now
         self.ready = np.zeros(capacity, bool)
         self.priorities = SumTree(capacity)
@@ -49,6 +56,8 @@ class TableIndex:
         self.alive_from = 0  # absolute positions below this are evicted
         self._open: dict[int, tuple[int, int]] = {}  # episode -> (last slot, its position) while it continues
         self._pending: dict[int, np.ndarray] = {}  # episode -> transition slots waiting for later frames
+        self._discounts: dict[float, np.ndarray] = {}
+        self.loads = 0  # `load_state` calls: keys drawn before one are not `fresh`
 
     @property
     def size(self) -> int:
@@ -82,7 +91,7 @@ class TableIndex:
         slots = slots[self.position[slots] >= 0]
         self._size -= int(np.count_nonzero(self.ready[slots]))
         self.position[slots] = -1
-        self.next[slots] = -1
+        self.record[slots, : NEXT + 1] = -1  # not ready, no next frame
         self.ready[slots] = False
         self.priorities.update(slots, 0.0)
         self.early.update(slots, 0.0)
@@ -113,6 +122,8 @@ class TableIndex:
         complete = self._complete(candidates)
         newly = candidates[complete]
         self.ready[newly] = True
+        self.record[newly, READY_POSITION] = self.position[newly]
+        self.record[newly, BOOTSTRAP] = self._bootstrap_codes(newly)
         self._size += len(newly)
         self.priorities.update(newly, self.max_priority)
         if self.uniform is not None:
@@ -132,11 +143,23 @@ class TableIndex:
             current = np.where(moving & (following >= 0), following, current)
         return ok
 
+    def _bootstrap_codes(self, slots: np.ndarray) -> np.ndarray:
+        """`BOOTSTRAP` of ready transitions: their windows are complete, so this never changes while they live."""
+        kind, terminated = self.storage.arrays["kind"], self.storage.arrays["terminated"]
+        steps = np.zeros(len(slots), np.int64)
+        current = slots
+        for _ in range(self.n_step):
+            moving = kind[current] == FRAME
+            steps += moving
+            current = np.where(moving, self.next[current], current)
+        ended = (kind[current] == FINAL) & terminated[current]
+        return np.where(ended, 0, steps)
+
     # ---- sampling -------------------------------------------------------------------------------------------
-    def sample(self, count: int, generator: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """`count` ready slots drawn by priority, and each one's sampling probability."""
-        slots = self.priorities.sample(count, generator)
-        return slots, self.priorities.get(slots) / self.priorities.total
+    def sample(self, count: int, generator: np.random.Generator) -> Draw:
+        """`count` ready slots drawn by priority, with their priorities (`alpha` applied): P(i) is that over
+        `priorities.total`."""
+        return self.priorities.draw(count, generator)
 
     def sample_early(self, count: int, generator: np.random.Generator) -> np.ndarray:
         """`count` slots drawn uniformly from the first `early_frames` frames of the stored episodes."""
@@ -148,25 +171,52 @@ class TableIndex:
             raise ValueError("this TableIndex keeps no uniform tree: build it with uniform=True")
         return self.uniform.sample(count, generator)
 
-    def update(self, slots: np.ndarray, positions: np.ndarray, priorities: np.ndarray) -> None:
-        """New priorities (|TD| or loss values, before `alpha`) for slots that still hold the sampled frames."""
-        keep = (self.position[slots] == positions) & self.ready[slots]
-        if not keep.any():
+    def update(self, slots: np.ndarray, positions: np.ndarray, priorities: np.ndarray, fresh: bool = False) -> None:
+        """New priorities (|TD| or loss values, before `alpha`) for slots that still hold the sampled frames.
+
+        `fresh`: the slots and positions were sampled from this index's current state (no `load_state` since).
+        Eviction is FIFO by position, so then every slot still holds its frame when the oldest position is
+        still alive, and no slot needs looking up.
+        """
+        slots = np.asarray(slots, np.int64)
+        if not slots.size:
             return
-        values = (np.abs(np.asarray(priorities, np.float64)[keep]) + PRIORITY_EPSILON) ** self.alpha
-        self.priorities.update(slots[keep], values)
-        self.max_priority = max(self.max_priority, float(values.max()))
+        values = np.abs(np.asarray(priorities, np.float64))
+        if not (fresh and positions.min() >= self.alive_from):
+            if slots.min() < 0:
+                raise IndexError(f"priority update for slot {slots.min()}: slots are non-negative")
+            keep = self.record.take(slots, 0)[:, READY_POSITION] == positions  # -1 once evicted, or a later frame's
+            if not keep.all():
+                if not keep.any():
+                    return
+                slots, values = slots[keep], values[keep]
+        values += PRIORITY_EPSILON
+        values **= self.alpha
+        high = float(values.max())
+        if not high < np.inf:  # NaN or inf: every value is >= PRIORITY_EPSILON ** alpha > 0 otherwise
+            raise ValueError(f"priorities must be finite, got {high}")
+        self.priorities.update(slots, values, checked=False)
+        self.max_priority = max(self.max_priority, high)
+
+    def discounts(self, discount: float) -> np.ndarray:
+        """gamma^k by `BOOTSTRAP` code k (float32; code 0, a terminated window, gives 0). Read-only, cached."""
+        table = self._discounts.get(discount)
+        if table is None:
+            table = np.array([0.0, *(discount**k for k in range(1, self.n_step + 1))], np.float32)
+            table.flags.writeable = False
+            self._discounts[discount] = table
+        return table
 
     def chain(self, slots: np.ndarray, discount: float) -> Chain:
         """The N-step window of each sampled transition (slots must be ready)."""
         arrays, n = self.storage.arrays, self.n_step
         kind, reward, terminated = arrays["kind"], arrays["reward"], arrays["terminated"]
-        if n == 1:  # the paper's setting: one gather per array
-            following = np.take(self.next, slots)
-            ended = (np.take(kind, following) == FINAL) & np.take(terminated, following)
+        if n == 1:  # the paper's setting: one gather of the slots' records
+            rows = self.record[slots]
+            following = rows[:, NEXT].copy()
             return Chain(
-                following[:, None], following, np.ones((len(slots), 1), np.float32),
-                np.take(reward, slots)[:, None], np.where(ended, np.float32(0.0), np.float32(discount)),
+                following[:, None], following, np.ones((len(slots), 1), np.float32), reward[slots][:, None],
+                self.discounts(discount)[rows[:, BOOTSTRAP]],
             )  # fmt: skip
         reward_slots = np.empty((len(slots), n), np.int64)
         reward_discount = np.zeros((len(slots), n), np.float32)
@@ -190,14 +240,18 @@ class TableIndex:
         pending_slots = np.concatenate([*self._pending.values(), np.empty(0, np.int64)])
         scalars = np.array([self.commits_seen, self.alive_from], np.int64)
         return {
-            "next": self.next, "position": self.position, "ready": self.ready, "scalars": scalars,
+            "next": self.next.copy(), "position": self.position, "ready": self.ready, "scalars": scalars,
             "priorities": self.priorities.state(), "early": self.early.state(),
             "max_priority": np.array(self.max_priority), "open": open_items,
             "pending_episodes": pending_episodes, "pending_slots": pending_slots,
         }  # fmt: skip
 
     def load_state(self, state: dict[str, np.ndarray]) -> None:
+        self.loads += 1
         self.next[:], self.position[:], self.ready[:] = state["next"], state["position"], state["ready"]
+        self.record[:, READY_POSITION] = np.where(self.ready, self.position, -1)
+        ready = np.flatnonzero(self.ready)
+        self.record[ready, BOOTSTRAP] = self._bootstrap_codes(ready)
         self.commits_seen, self.alive_from = (int(x) for x in state["scalars"])
         self.priorities.load_state(state["priorities"])
         self.early.load_state(state["early"])

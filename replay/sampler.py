@@ -1,8 +1,15 @@
 """Mixed learner batches: prioritized agent transitions + demonstrations, N-step targets, constraining sets.
 
-Frames are gathered with `np.take(..., out=, mode="clip")` straight from (shared) storage into batch
-buffers allocated once (pinned when CUDA is present); the returned `Batch` tensors are views of those
-buffers, valid until the sample after next (two buffer sets alternate).
+Frames are gathered with `ndarray.take(..., out=, mode="clip")` straight from (shared) storage into batch
+buffers allocated once (pinned when CUDA is present); every tensor of the returned `Batch` (frames, actions,
+discounts, rewards, weights, `is_demo`) is a view of those buffers, valid until the sample after next (two
+buffer sets alternate), and read-only: what does not change between batches of one layout (`is_demo`, a
+1-step `reward_discount`, `SampleKeys.table`) is written once.
+
+The sampler's own work runs right after each multi-megabyte gather, when every numpy call misses the cache
+and costs microseconds whatever its size, so a batch is built in as few calls as it can be: one draw from the
+sum tree gives slots and priorities, one gather of the index's per-slot records gives positions, next slots
+and bootstrap codes, and the small per-row arrays are written in place.
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ import torch
 
 from trail.batch import Batch
 from trail.config import ReplayConfig
-from trail.replay.index import TableIndex
+from trail.replay.index import BOOTSTRAP, NEXT, READY_POSITION, TableIndex
 from trail.replay.storage import EpisodeStorage
 
 AGENT, DEMO = 0, 1
@@ -32,6 +39,7 @@ class SampleKeys:
     table: np.ndarray  # [B] AGENT or DEMO
     slots: np.ndarray  # [B]
     positions: np.ndarray  # [B] absolute positions: a slot overwritten since sampling is not updated
+    epoch: int = -1  # the sampler state they were drawn from (`ReplaySampler.epoch`); -1: unknown, check each slot
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,10 +48,17 @@ class SampledBatch:
     keys: SampleKeys
 
 
-class _Buffers:
-    """Preallocated numpy arrays (and their torch views) for one batch layout."""
+def _allocate(shape: tuple[int, ...], dtype: np.dtype, pin: bool) -> torch.Tensor:
+    if pin:  # page-locked for fast, asynchronous copies to the GPU
+        return torch.empty(shape, dtype=torch.from_numpy(np.empty(0, dtype)).dtype, pin_memory=True)
+    return torch.from_numpy(np.empty(shape, dtype))  # numpy's allocator gets transparent huge pages; torch's not
 
-    def __init__(self, storage: EpisodeStorage, rows: dict[str, int], n_step: int, pin: bool):
+
+class _Buffers:
+    """Preallocated numpy arrays (and their torch views) for one batch layout: frames per role, the batch's
+    per-row arrays (`rows`: action, discount, reward_discount, env_reward, is_demo, weight) and the keys' table."""
+
+    def __init__(self, storage: EpisodeStorage, rows: dict[str, int], n_step: int, n_agent: int, pin: bool):
         self.numpy: dict[str, dict[str, np.ndarray]] = {}
         self.torch: dict[str, dict[str, torch.Tensor]] = {}
         for role, count in rows.items():
@@ -52,11 +67,20 @@ class _Buffers:
                 if not name.startswith("obs."):
                     continue
                 shape = (count, n_step, *array.shape[1:]) if role == "reward" else (count, *array.shape[1:])
-                if pin:  # page-locked for fast, asynchronous copies to the GPU
-                    tensor = torch.empty(shape, dtype=torch.from_numpy(array[:1]).dtype, pin_memory=True)
-                else:  # numpy's allocator gets transparent huge pages for these large buffers; torch's does not
-                    tensor = torch.from_numpy(np.empty(shape, array.dtype))
+                tensor = _allocate(shape, array.dtype, pin)
                 self.torch[role][name[4:]], self.numpy[role][name[4:]] = tensor, tensor.numpy()
+        batch, action = rows["obs"], storage.arrays["action"]
+        layout = {
+            "action": ((batch, *action.shape[1:]), action.dtype), "discount": ((batch,), np.float32),
+            "reward_discount": ((batch, n_step), np.float32), "env_reward": ((batch, n_step), np.float32),
+            "is_demo": ((batch,), np.bool_), "weight": ((batch,), np.float32),
+        }  # fmt: skip
+        self.row_tensors = {name: _allocate(shape, np.dtype(dtype), pin) for name, (shape, dtype) in layout.items()}
+        self.rows = {name: tensor.numpy() for name, tensor in self.row_tensors.items()}
+        self.rows["is_demo"][:] = np.arange(batch) >= n_agent  # agent rows first, then demo rows
+        self.rows["reward_discount"][:] = 1.0  # N = 1: always; N > 1: rewritten every batch
+        self.table = np.where(self.rows["is_demo"], DEMO, AGENT).astype(np.int8)
+        self.table.flags.writeable = False
 
 
 Plan = list[tuple[np.ndarray, np.ndarray]]  # (storage array, the batch rows it is gathered into)
@@ -74,7 +98,7 @@ def _plan(storage: EpisodeStorage, out: dict[str, np.ndarray], rows: slice, flat
 def _gather(plan: Plan, slots: np.ndarray) -> None:
     flat = slots.ravel()
     for source, target in plan:
-        np.take(source, flat, axis=0, out=target, mode="clip")
+        source.take(flat, 0, target, "clip")  # the method: np.take's Python wrapper costs a microsecond or two
 
 
 class ReplaySampler:
@@ -107,9 +131,14 @@ class ReplaySampler:
         }
         self.generator = np.random.default_rng(seed)
         self.pin_memory = torch.cuda.is_available() if pin_memory is None else pin_memory
-        self._buffers: dict[tuple[int, int, int], list[_Buffers]] = {}
+        self._buffers: dict[tuple[int, int, int, int], list[_Buffers]] = {}
         self._plans: dict[tuple, Plan] = {}
         self._flip = 0
+
+    @property
+    def epoch(self) -> int:
+        """Changes whenever an index's state is replaced (`load_state`): keys drawn before are checked per slot."""
+        return self.agent.loads + (self.demos.loads if self.demos is not None else 0)  # the tables keys index
 
     def refresh(self) -> None:
         for index in (self.agent, self.demos, *self.random.values()):
@@ -142,72 +171,88 @@ class ReplaySampler:
 
     def _try(self, batch_size: int, n_agent: int, n_demo: int, n_constraint: int) -> SampledBatch | None:
         n = self.config.n_step
-        key = (batch_size, n_constraint, n)
-        if key not in self._buffers:
+        key = (batch_size, n_constraint, n, n_agent)
+        sets = self._buffers.get(key)
+        if sets is None:
             rows = {"obs": batch_size, "next": batch_size, "expert": n_constraint, "agent": n_constraint}
             if n > 1:
                 rows["reward"] = batch_size
             if self.agent.uniform is not None:
                 rows["discriminator_agent"] = n_agent
-            self._buffers[key] = [_Buffers(self.agent.storage, rows, n, self.pin_memory) for _ in range(2)]
-        buffers = self._buffers[key][self._flip]
-        self._flip ^= 1
+            storage = self.agent.storage
+            sets = self._buffers[key] = [_Buffers(storage, rows, n, n_agent, self.pin_memory) for _ in range(2)]
+        buffers = sets[self._flip]  # a retry refills the same set: the previous batch stays valid
+        out = buffers.rows
 
-        parts = [(AGENT, self.agent, n_agent), (DEMO, self.demos, n_demo)]
-        tables, slot_parts, position_parts, weights, chains, actions = [], [], [], [], [], []
+        slot_parts, position_parts = [], []
         row = 0
-        for table_id, index, count in parts:
+        for table_id, index, count in ((AGENT, self.agent, n_agent), (DEMO, self.demos, n_demo)):
             if not count:
                 continue
-            slots, probability = index.sample(count, self.generator)
-            weight = (np.float32(index.size) * probability.astype(np.float32)) ** np.float32(-self.config.beta)
-            chain = index.chain(slots, self.discount)
             rows = slice(row, row + count)
-            _gather(self._planned(buffers, table_id, "obs", rows), slots)
-            _gather(self._planned(buffers, table_id, "next", rows), chain.bootstrap)
-            if n > 1:
+            slots, priority, lowest = index.sample(count, self.generator)
+            # (N P(i))^-beta / max_j (N P(j))^-beta = (min_j p_j / p_i)^beta, p the priorities: N and the total
+            # cancel, and the maximum weight is 1 by construction.
+            weight = out["weight"][rows]
+            np.divide(lowest, priority, out=weight)
+            weight **= self.config.beta
+            arrays = index.storage.arrays
+            if n == 1:  # the paper's setting: the window is the record's next slot and bootstrap code
+                record = index.record.take(slots, 0)
+                bootstrap, positions = record[:, NEXT], record[:, READY_POSITION]
+                index.discounts(self.discount).take(record[:, BOOTSTRAP], 0, out["discount"][rows], "clip")
+                arrays["reward"].take(slots, 0, out["env_reward"][rows, 0], "clip")
+            else:
+                chain = index.chain(slots, self.discount)
+                bootstrap, positions = chain.bootstrap, index.position[slots]
+                out["discount"][rows] = chain.discount
+                out["reward_discount"][rows] = chain.reward_discount
+                out["env_reward"][rows] = chain.env_reward
                 _gather(self._planned(buffers, table_id, "reward", rows), chain.reward_slots)
-            actions.append(np.take(index.storage.arrays["action"], slots, axis=0))
-            tables.append(np.full(count, table_id, np.int8))
+            _gather(self._planned(buffers, table_id, "obs", rows), slots)
+            _gather(self._planned(buffers, table_id, "next", rows), bootstrap)
+            arrays["action"].take(slots, 0, out["action"][rows], "clip")
             slot_parts.append(slots)
-            position_parts.append(index.position[slots].copy())
-            weights.append(weight / weight.max())
-            chains.append(chain)
+            position_parts.append(positions)
             row += count
 
         constraints_stale = self._constraints(n_constraint, buffers) if n_constraint else False
         uniform_positions = None
         if self.agent.uniform is not None and n_agent:
             slots = self.agent.sample_uniform(n_agent, self.generator)
-            uniform_positions = self.agent.position[slots].copy()
+            uniform_positions = self.agent.position[slots]
             _gather(self._planned(buffers, AGENT, "discriminator_agent", slice(None)), slots)
         # Seqlock-style check: a slot reserved by a writer since the refresh may have been torn while we read it.
-        alive_from = self.agent.storage.reserved() - self.agent.storage.capacity
-        agent_stale = tables[0][0] == AGENT and bool((position_parts[0] < alive_from).any())
-        agent_stale |= uniform_positions is not None and bool((uniform_positions < alive_from).any())
-        if agent_stale or constraints_stale:
+        # Only s_t's position needs checking: the window's later frames were reserved after it, so outlive it.
+        if constraints_stale:
             return None
+        if n_agent:
+            alive_from = self.agent.storage.reserved() - self.agent.storage.capacity
+            if position_parts[0].min() < alive_from:
+                return None
+            if uniform_positions is not None and uniform_positions.min() < alive_from:
+                return None
 
-        def cat(parts: list[np.ndarray]) -> np.ndarray:
-            return parts[0] if len(parts) == 1 else np.concatenate(parts)
-
-        tensor = lambda field: torch.from_numpy(cat([getattr(c, field) for c in chains]))  # noqa: E731
-        table = cat(tables)
+        tensors = buffers.row_tensors
         batch = Batch(
             observation=buffers.torch["obs"],
-            action=torch.from_numpy(cat(actions)),
+            action=tensors["action"],
             next_observation=buffers.torch["next"],
-            discount=tensor("discount"),
-            reward_discount=tensor("reward_discount"),
-            env_reward=tensor("env_reward"),
-            is_demo=torch.from_numpy(table == DEMO),
-            weight=torch.from_numpy(cat(weights)),
+            discount=tensors["discount"],
+            reward_discount=tensors["reward_discount"],
+            env_reward=tensors["env_reward"],
+            is_demo=tensors["is_demo"],
+            weight=tensors["weight"],
             reward_observation=buffers.torch["reward"] if n > 1 else None,
             constraint_expert=buffers.torch["expert"] if n_constraint else None,
             constraint_agent=buffers.torch["agent"] if n_constraint else None,
             discriminator_agent=buffers.torch["discriminator_agent"] if uniform_positions is not None else None,
         )
-        keys = SampleKeys(table, cat(slot_parts), cat(position_parts))
+        self._flip ^= 1
+        if len(slot_parts) == 1:
+            keys = SampleKeys(buffers.table, slot_parts[0], position_parts[0], self.epoch)
+        else:
+            keys = SampleKeys(buffers.table, np.concatenate(slot_parts), np.concatenate(position_parts), self.epoch)
         return SampledBatch(batch, keys)
 
     def _constraints(self, count: int, buffers: _Buffers) -> bool:
@@ -226,10 +271,10 @@ class ReplaySampler:
         stale = False
         for role, index in sources.items():
             slots = index.sample_early(count, self.generator)
-            positions = index.position[slots].copy()
+            positions = index.position[slots]
             _gather(self._planned(buffers, f"constraint_{role}", role, slice(None), index), slots)
             alive_from = index.storage.reserved() - index.storage.capacity
-            stale |= bool((positions < alive_from).any())
+            stale |= bool(positions.min() < alive_from)
         return stale
 
     def _planned(
@@ -249,10 +294,14 @@ class ReplaySampler:
         priorities = np.asarray(priorities, np.float64).ravel()
         if priorities.shape != keys.slots.shape:
             raise ValueError(f"{priorities.shape[0]} priorities for a batch of {keys.slots.shape[0]} rows")
+        fresh = keys.epoch == self.epoch
+        if not keys.table.any():  # agent rows only (no demo table, or demo_fraction 0): no row masks
+            self.agent.update(keys.slots, keys.positions, priorities, fresh)
+            return
         for table_id, index in ((AGENT, self.agent), (DEMO, self.demos)):
             rows = keys.table == table_id
             if index is not None and rows.any():
-                index.update(keys.slots[rows], keys.positions[rows], priorities[rows])
+                index.update(keys.slots[rows], keys.positions[rows], priorities[rows], fresh)
 
     # ---- checkpoints ----------------------------------------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import types
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from trail.config import ReplayConfig
 from trail.replay import LocalReplay, ReplayError, episode_chunks
@@ -215,3 +217,78 @@ def test_empty_tables_give_clear_errors():
         replay.sample(4)
     with make_replay(constraint_batch_size=4) as replay, pytest.raises(ReplayError, match="need demonstrations"):
         replay.sample(4)
+
+
+def test_one_step_discount_is_zero_exactly_into_a_terminal_frame():
+    with make_replay(3, episodes=((5, 1), (4, 2), (6, 3)), terminated={1, 3}) as replay:
+        batch = replay.sample(600).batch
+        s = codes(batch.observation)
+        into_terminal = np.isin(s, [1004, 3005])  # the last steps of the terminated episodes
+        assert into_terminal.any() and (s == 2003).any()  # and the truncated one's last step
+        np.testing.assert_array_equal(batch.discount.numpy(), np.where(into_terminal, 0.0, np.float32(0.9)))
+        np.testing.assert_array_equal(codes(batch.next_observation), s + 1)
+        np.testing.assert_array_equal(batch.reward_discount.numpy(), 1.0)
+
+
+def test_batch_arrays_stay_valid_until_the_sample_after_next():
+    with make_replay(4, demos=((20, 7),), demo_fraction=0.25) as replay:
+        first = replay.sample(64)
+        kept = {name: getattr(first.batch, name).clone() for name in ("action", "discount", "weight", "is_demo")}
+        kept["proprio"] = first.batch.observation["proprio"].clone()
+        replay.sample(64)  # the other buffer set
+        for name, value in kept.items():
+            now = first.batch.observation["proprio"] if name == "proprio" else getattr(first.batch, name)
+            assert torch.equal(now, value), name
+        np.testing.assert_array_equal(first.batch.is_demo.numpy(), first.keys.table == 1)
+        assert first.batch.is_demo.sum().item() == 16
+
+
+@pytest.mark.parametrize("evict", [False, True])
+def test_fresh_keys_update_priorities_exactly_as_keys_checked_slot_by_slot(evict):
+    # Keys from the sampler's current state skip the per-slot check (FIFO: none evicted if the oldest is alive).
+    replays = [make_replay(None, episodes=((10, 1), (10, 2)), capacity=25) for _ in range(2)]
+    try:
+        sampled = [replay.sample(16) for replay in replays]
+        np.testing.assert_array_equal(sampled[0].keys.slots, sampled[1].keys.slots)
+        assert sampled[0].keys.epoch == replays[0].sampler.epoch
+        if evict:  # a third episode overwrites the first (and what follows it in the ring)
+            for replay in replays:
+                obs, act, rew = episode(6, 3)
+                for chunk in episode_chunks(obs, act, rew, episode=3):
+                    replay.insert(chunk)
+                replay.sampler.refresh()
+        priorities = np.arange(16, dtype=np.float64)
+        replays[0].update_priorities(sampled[0].keys, priorities)
+        replays[1].update_priorities(dataclasses.replace(sampled[1].keys, epoch=-1), priorities)
+        trees = [replay.sampler.agent.priorities for replay in replays]
+        np.testing.assert_array_equal(trees[0].priorities, trees[1].priorities)
+        assert replays[0].sampler.agent.max_priority == replays[1].sampler.agent.max_priority
+    finally:
+        for replay in replays:
+            replay.close()
+
+
+def test_keys_drawn_before_a_load_are_checked_slot_by_slot():
+    with make_replay(None, episodes=((10, 1),), capacity=15) as replay:
+        state = {name: array.copy() for name, array in replay.sampler.state().items()}  # episode 1 only
+        obs, act, rew = episode(10, 2)
+        for chunk in episode_chunks(obs, act, rew, episode=2):
+            replay.insert(chunk)  # overwrites episode 1
+        sampled = replay.sample(8)
+        assert set(codes(sampled.batch.observation) // 1000) == {2}
+        replay.sampler.load_state(state)
+        assert sampled.keys.epoch != replay.sampler.epoch
+        replay.update_priorities(sampled.keys, np.full(8, 50.0))  # no slot holds those positions in that state
+        assert replay.sampler.agent.max_priority == 1.0
+
+
+def test_the_index_records_survive_a_checkpoint():
+    with make_replay(3, episodes=((5, 1), (4, 2), (6, 3)), terminated={1}, n_step=3) as replay:
+        replay.sample(8)
+        index = replay.sampler.agent
+        record, state = index.record.copy(), {name: array.copy() for name, array in index.state().items()}
+        index.record[:] = -7
+        index.load_state(state)
+        ready = index.ready
+        np.testing.assert_array_equal(index.record[ready], record[ready])
+        np.testing.assert_array_equal(index.record[~ready, 0], -1)
