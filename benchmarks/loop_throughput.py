@@ -1,6 +1,7 @@
 """Env steps/s of 1 vs 2 actor processes, and learner updates/s of the loop with 2 actors vs bare Learner.step.
 
-Pixel `jaco/lift` (64x64 `front` camera by default), the trail method and its actors (policy, noise, AES).
+Pixel `jaco/lift` (64x64 `front` camera by default), the trail method and its actors (policy, noise, AES),
+each stepping `actor.envs_per_actor` envs with batched forwards (`--set actor.envs_per_actor=E`).
 
 * actors: two `spawn`ed actor processes (`torch.set_num_threads(1)`, like `actor_process`) on one unthrottled
   replay, parameters published once, no learner sampling. After the first parameter sync and a warm-up, each
@@ -8,7 +9,8 @@ Pixel `jaco/lift` (64x64 `front` camera by default), the trail method and its ac
   clock; each runs `Actor.run(None, should_stop=<window over>)` and reports its steps and times. A round's
   rate is the sum of steps over the wall span of the overlapped runs (first start to last return). Rounds
   go 1, 2, 2, 1, 1, ... actors in the same processes (the idle one blocks on a queue); medians, and the median
-  of the ratios of adjacent rounds. Each actor also times its policy (`act`), AES (`score`), env and insert.
+  of the ratios of adjacent rounds. Each actor also times its policy (`act`), AES (`score`), env and insert
+  (ms per env step).
 * learner: a rate-limited replay (`rate_limit_batch=learner.batch_size`) with expert demos, two
   `actor_process`es, `LearnerLoop.step` in this process, for each `--spi` (samples_per_insert). Rounds of
   `--steps` updates alternate with rounds of bare `Learner.step` on one batch sampled from the same replay,
@@ -16,6 +18,10 @@ Pixel `jaco/lift` (64x64 `front` camera by default), the trail method and its ac
   500: at 200, a 50-step chunk at samples_per_insert 32 does not fit the limiter's slack and the loop stalls.
 
     [OMP_WAIT_POLICY=passive] python benchmarks/loop_throughput.py [--image-size 64] [--spi 32 1] [--set K=V]
+        [--skip-learner] [--json FILE]
+
+`--json` writes `one_actor`, `two_actors` (env steps/s), `scaling_ratio` (two / one), `load_average` (at the
+start), the paired ratio, `envs_per_actor`, the per-actor splits and the learner figures.
 
 With `--backend ray` it instead times whole `trail-launch` runs on the Ray backend against the local one
 (`backend_compare.py`):
@@ -27,17 +33,19 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import multiprocessing
 import os
 import platform
 import signal
 import statistics
 import time
+from pathlib import Path
 from typing import Any
 
 import torch
 
-from trail.actors.actor import Actor, actor_process
+from trail.actors.actor import Actor, actor_process, env_seeds
 from trail.config import Config, constraint_set_size, load_config
 from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
@@ -69,14 +77,16 @@ def timed_actor(config: Config, actor_id: int, replay_handle: Any, params_handle
     """An actor process that runs `Actor.run` in the windows it is given: (start, end) monotonic times, None: exit."""
     torch.set_num_threads(1)
     replay, params = LocalReplay.connect(replay_handle), SharedParameters.connect(params_handle)
-    env = env_from_config(config.env, seed=seed)
+    envs = [env_from_config(config.env, seed=s) for s in env_seeds(seed, config.actor.envs_per_actor)]
     try:
-        actor = Actor(config, actor_id, env, replay, params, seed)
+        actor = Actor(config, actor_id, envs, replay, params, seed)
         actor.sync(wait=True)
-        actor.run(warmup)
+        actor.run(warmup * len(envs))
         parts = dict.fromkeys(PARTS, 0.0)
-        for obj, name, part in ((actor.networks, "act", "act"), (actor.networks, "score", "score"),
-                                (env, "step", "env"), (env, "reset", "env"), (replay, "insert", "insert")):  # fmt: skip
+        networks = actor.networks
+        timed = [(networks, "act_batch", "act"), (networks, "score_batch", "score"), (replay, "insert", "insert")]
+        timed += [(env, method, "env") for env in envs for method in ("step", "reset")]
+        for obj, name, part in timed:
             clock(obj, name, parts, part)
         results.put(None)  # ready
         while (command := commands.get()) is not None:
@@ -90,7 +100,8 @@ def timed_actor(config: Config, actor_id: int, replay_handle: Any, params_handle
                          "wall": end - start,
                          "cpu": time.process_time() - spent, **{k: parts[k] - before[k] for k in PARTS}})  # fmt: skip
     finally:
-        env.close()
+        for env in envs:
+            env.close()
         replay.close()
         params.close()
 
@@ -143,10 +154,11 @@ def total_rate(rows: list[dict[str, Any]]) -> float:
     return sum(row["steps"] for row in rows) / (max(row["end"] for row in rows) - min(row["start"] for row in rows))
 
 
-def print_actors(rounds: list[list[dict[str, Any]]]) -> None:
+def print_actors(rounds: list[list[dict[str, Any]]]) -> dict[str, Any]:
+    """Print the actor figures; return them for `--json`."""
     by_count = {n: [rows for rows in rounds if len(rows) == n] for n in (1, 2)}
     rates = {n: statistics.median(total_rate(rows) for rows in by_count[n]) for n in (1, 2)}
-    cores, per_cpu = {}, {}  # CPU the actors got (cores), and env steps per actor CPU-second
+    cores, per_cpu, splits = {}, {}, {}  # CPU the actors got (cores), env steps per actor CPU-second, ms/step
     for n in (1, 2):
         spread = ", ".join(f"{total_rate(rows):.1f}" for rows in by_count[n])
         print(f"{n} actor{'s' if n > 1 else ' '}  {rates[n]:7.1f} env steps/s   rounds: {spread}")
@@ -156,6 +168,7 @@ def print_actors(rounds: list[list[dict[str, Any]]]) -> None:
             parts = {k: sum(r[k] for r in rows) * 1e3 / steps for k in PARTS}
             shown = " ".join(f"{k} {v:.2f}" for k, v in parts.items())
             other = wall * 1e3 / steps - sum(parts.values())
+            splits[f"{n}/{actor}"] = {**parts, "other": other, "steps_per_s": steps / wall}
             print(f"    actor {actor}: {steps / wall:6.1f} steps/s, {wall * 1e3 / steps:.2f} ms/step ({shown},"
                   f" other {other:.2f}), {steps / cpu:.1f} steps/cpu-s, cpu/wall {cpu / wall:.2f}")  # fmt: skip
         rows = [row for rows in by_count[n] for row in rows]
@@ -170,10 +183,14 @@ def print_actors(rounds: list[list[dict[str, Any]]]) -> None:
     print(f"  the actors got {cores[1]:.2f} core alone, {cores[2]:.2f} together; steps per actor CPU-second"
           f" {per_cpu[1]:.1f} alone, {per_cpu[2]:.1f} together: 2 x {per_cpu[2] / per_cpu[1]:.3f} ="
           f" {2 * per_cpu[2] / per_cpu[1]:.2f} with a free core each")  # fmt: skip
+    spreads = {str(n): [total_rate(rows) for rows in by_count[n]] for n in (1, 2)}
+    return {"one_actor": rates[1], "two_actors": rates[2], "scaling_ratio": rates[2] / rates[1],
+            "paired_scaling_ratio": paired, "rounds": spreads, "cores": cores, "steps_per_cpu_s": per_cpu,
+            "ms_per_env_step": splits}  # fmt: skip
 
 
 def learner_rounds(config: Config, learner: Learner, spaces: tuple[Any, Any], demos: list[Any],
-                   args: argparse.Namespace) -> None:  # fmt: skip
+                   args: argparse.Namespace) -> dict[str, float]:  # fmt: skip
     """LearnerLoop.step with two rate-limited actor processes, alternated with bare Learner.step (actors frozen)."""
     context = multiprocessing.get_context("spawn")
     batch_size, timeout = config.learner.batch_size, args.timeout
@@ -254,6 +271,7 @@ def learner_rounds(config: Config, learner: Learner, spaces: tuple[Any, Any], de
           + (f"{totals['sampled'] / totals['inserted']:.1f}" if totals["inserted"] else "n/a (none inserted)")
           + f"; actors' steps in all {[row['actor_steps'] for row in rows]}")  # fmt: skip
     print(f"  ratio loop with 2 actors / bare = {rate / bare:.3f} ({paired:.3f} median of adjacent-round ratios)")
+    return {"loop_updates_per_s": rate, "bare_updates_per_s": bare, "ratio": rate / bare, "paired_ratio": paired}
 
 
 def main() -> None:
@@ -274,6 +292,8 @@ def main() -> None:
                         help="ray: whole runs of both backends compared (--runs each, --actors)")  # fmt: skip
     parser.add_argument("--runs", type=int, default=2, help="--backend ray: runs per backend, alternating")
     parser.add_argument("--actors", type=int, default=2, help="--backend ray: actors per run")
+    parser.add_argument("--skip-learner", action="store_true", help="time the actors only")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
     if args.backend == "ray":
         from backend_compare import compare  # this directory is on sys.path when the script runs
@@ -281,6 +301,7 @@ def main() -> None:
         compare(args.runs, args.actors, args.overrides)
         return
 
+    load = os.getloadavg()[0]
     overrides = [*DEFAULTS, f"env.image_size={args.image_size}", *args.overrides]
     config = load_config(None, overrides)
     env = env_from_config(config.env, seed=args.seed)
@@ -289,22 +310,30 @@ def main() -> None:
     learner = Learner(config, *spaces)
     cfg = config.learner
     print(
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.2f}, torch"
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load {load:.2f}, torch"
         f" {torch.__version__} ({torch.get_num_threads()} threads here, 1 per actor), device {learner.device},"
         f" OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', 'unset')}"
     )
     print(
         f"{config.env.task} {config.env.image_size}x{config.env.image_size}, method {cfg.method},"
-        f" batch {cfg.batch_size}, AES {config.actor.early_stopping}; overrides {' '.join(overrides)}"
+        f" batch {cfg.batch_size}, AES {config.actor.early_stopping}, {config.actor.envs_per_actor} env(s) per actor;"
+        f" overrides {' '.join(overrides)}"
     )
-    print_actors(actor_rounds(config, spaces, learner.export_params(), args))
+    figures: dict[str, Any] = print_actors(actor_rounds(config, spaces, learner.export_params(), args))
+    figures.update(load_average=load, envs_per_actor=config.actor.envs_per_actor, overrides=overrides,
+                  date=time.strftime("%Y-%m-%d"), machine=f"{platform.processor() or platform.machine()},"
+                  f" {os.cpu_count()} CPUs", torch=torch.__version__, window_s=args.window, learner={})  # fmt: skip
+    spis = [] if args.skip_learner else args.spi
     variant = {"image_size": config.env.image_size, "episode_length": config.env.episode_length, **config.env.variant}
-    demos = record(config.env.task, args.demos, seed=args.seed, variant=variant).episodes
-    for spi in args.spi:
+    demos = record(config.env.task, args.demos, seed=args.seed, variant=variant).episodes if spis else []
+    for spi in spis:
         print(f"learner with 2 actors, samples_per_insert {spi:g}, min_size {config.replay.min_size}:")
         spi_config = load_config(None, [*overrides, f"replay.samples_per_insert={spi}"])
-        learner_rounds(spi_config, learner, spaces, demos, args)
-    print(f"load {os.getloadavg()[0]:.2f}")
+        figures["learner"][f"{spi:g}"] = learner_rounds(spi_config, learner, spaces, demos, args)
+    figures["load_average_end"] = os.getloadavg()[0]
+    print(f"load {figures['load_average_end']:.2f}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(figures, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -23,8 +23,6 @@ from trail.proclog import clear_failure
 from trail.rundir import RunDir
 from trail.status import StatusDisplay
 
-EPISODES_PER_START = 1 << 20  # episode ids an actor may use per start before the next start's range
-
 
 def process_seed(base: int, role: int, start: int) -> int:
     """An independent seed stream per (run seed, actor id, start count)."""
@@ -76,7 +74,7 @@ class LocalLauncher(Supervisor):
         self.run.write_state(self.state)
 
     def _start_actor(self, actor_id: int) -> None:
-        from trail.actors.actor import actor_process
+        from trail.actors.actor import EPISODES_PER_START, actor_process  # start s uses the ids from s * that
 
         name = f"actor-{actor_id}"
         start = self.starts.get(name, 0)

@@ -20,7 +20,7 @@ import ray
 from ray.util.placement_group import placement_group, remove_placement_group
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy, PlacementGroupSchedulingStrategy
 
-from trail.backends.local import EPISODES_PER_START, process_seed
+from trail.backends.local import process_seed
 from trail.backends.ray_cluster import (
     ROLES,
     Flags,
@@ -173,6 +173,8 @@ class RayLauncher(Supervisor):
         self.run.write_state(self.state)
 
     def _start_actor(self, actor_id: int) -> None:
+        from trail.actors.actor import EPISODES_PER_START  # start s uses the episode ids from s * that
+
         name = f"actor-{actor_id}"
         start = self.starts.get(name, 0)
         seed = process_seed(self.config.launch.seed, actor_id, start)
