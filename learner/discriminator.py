@@ -14,6 +14,7 @@ from torch import Tensor
 from trail import losses
 from trail.augment import augment_cameras
 from trail.config import DiscriminatorConfig
+from trail.device import autocast
 from trail.networks import Discriminator
 
 Observation = Mapping[str, Tensor]
@@ -27,10 +28,12 @@ def discriminator_step(
     generator: torch.Generator,
     *,
     constraint_grad_norm: bool = False,
+    precision: torch.dtype | None = None,
 ) -> dict[str, Tensor]:
     """One optimiser step on ``[expert, agent]`` (GAIL) or ``[expert, agent, constraint expert, constraint
     agent]`` (TRAIL); returns the loss's metrics. ``constraint_grad_norm`` adds the norm of the constraint
-    term's own gradient on D's parameters (one extra backward pass)."""
+    term's own gradient on D's parameters (one extra backward pass). ``precision``: D's forward pass under
+    that autocast dtype (not with a gradient penalty, whose double backward stays float32)."""
     if len(sets) not in (2, 4):
         raise ValueError(f"{len(sets)} sets: expected 2 (expert, agent) or 4 (and both constraining sets)")
     # One forward pass over all sets: D normalises per example, so rows do not interact.
@@ -40,7 +43,10 @@ def discriminator_step(
     if config.augment.enabled and cameras:
         cameras = augment_cameras(cameras, config.augment, generator)
     penalised = _penalty_inputs(discriminator, joined, cameras) if config.gradient_penalty > 0 else []
-    logits = discriminator(joined, cameras).split(sizes)
+    dtype = None if penalised else precision
+    with autocast(next(discriminator.parameters()).device, dtype):
+        logits = discriminator(joined, cameras)
+    logits = logits.float().split(sizes)
     if len(sets) == 4:
         loss, metrics = losses.trail_discriminator_loss(
             *logits, constraint_loss=config.constraint_loss, constraint_rule=config.constraint_rule,

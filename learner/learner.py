@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import logging
+import shutil
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -14,12 +17,13 @@ from torch import Tensor
 from trail import losses
 from trail.batch import Batch, flatten_steps, take
 from trail.config import Config, uses_discriminator
-from trail.device import resolve_device
+from trail.device import autocast, precision_dtype, resolve_device
 from trail.learner.discriminator import discriminator_step
 from trail.media import CONSTRAINT_SETS
 from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 
 ParamsBundle = dict[str, Any]
+log = logging.getLogger(__name__)
 _OPTIMIZERS = ("critic_optimizer", "policy_optimizer", "discriminator_optimizer")
 
 
@@ -29,6 +33,14 @@ class StepResult:
 
     metrics: dict[str, float]
     priorities: np.ndarray | None
+
+
+@dataclasses.dataclass(frozen=True)
+class PendingStep:
+    """A step whose work is queued on the device: `Learner.finish` waits for it (the only sync point)."""
+
+    metrics: dict[str, Tensor]
+    priorities: Tensor | None
 
 
 class Learner:
@@ -59,11 +71,49 @@ class Learner:
             self.discriminator = discriminator_from_config(config, observation_space).to(self.device)
             self.discriminator_optimizer = torch.optim.Adam(self.discriminator.parameters(), dcfg.learning_rate)
         self.generator = torch.Generator(self.device).manual_seed(cfg.seed)
+        self.precision = precision_dtype(cfg.precision, self.device)
+        self.compiled = cfg.compile and self._compile()
         self.steps = 0
         self.param_version = 0
 
+    def _compile(self) -> bool:
+        """torch.compile every pixel encoder (shapes static: each batch layout compiles once); False when
+        inductor cannot build kernels here (no C++ compiler for the CPU) or torch.compile is disabled."""
+        if self.device.type == "cpu" and not any(shutil.which(cc) for cc in ("g++", "c++", "clang++")):
+            log.warning("learner.compile = true: no C++ compiler (g++, c++, clang++) for inductor; running eager")
+            return False
+        encoders = [self.networks.encoder, self.target.encoder]
+        if self.discriminator is not None:
+            encoders.append(self.discriminator.encoder)
+        with warnings.catch_warnings():  # importing dynamo warns of torch's own use of torch.jit.script_method
+            warnings.filterwarnings("ignore", "`torch.jit.script_method` is deprecated", DeprecationWarning)
+            import torch._dynamo.config
+
+            if torch._dynamo.config.disable:  # TORCH_COMPILE_DISABLE=1: torch.compile would be a no-op
+                return False
+            for encoder in encoders:
+                if encoder.pixels is not None:
+                    encoder.pixels.compile(dynamic=False)
+        return True
+
+    def autocast(self) -> torch.autocast:
+        """The context of every network pass: `learner.precision`'s autocast (a no-op for float32)."""
+        return autocast(self.device, self.precision)
+
     def step(self, batch: Batch) -> StepResult:
         """One update on ``batch``: discriminator, reward, critic, policy, and the periodic target copy."""
+        return self.finish(self.launch(batch))
+
+    def finish(self, pending: PendingStep) -> StepResult:
+        """Wait for a launched step and bring its metrics and priorities to the host."""
+        metrics = pending.metrics
+        values = torch.stack([value.float() for value in metrics.values()]).tolist()
+        scalars = dict(zip(metrics, values, strict=True)) | {"learner_step": float(self.steps)}
+        priorities = pending.priorities
+        return StepResult(scalars, None if priorities is None else priorities.cpu().numpy())
+
+    def launch(self, batch: Batch) -> PendingStep:
+        """Queue one update's work on the device without waiting for it (on the CPU it runs here)."""
         batch = batch.to(self.device, non_blocking=True)
         if self.steps == 0 and self.config.learner.standardize_features:
             self._fit_features(batch)
@@ -76,7 +126,8 @@ class Learner:
         else:
             rewards = self._rewards(batch)
             metrics |= {"reward_mean": rewards.mean(), "reward_max": rewards.max()}
-            features = self.networks.encoder(batch.observation)
+            with self.autocast():
+                features = self.networks.encoder(batch.observation)
             weight = batch.weight
             if not self.config.learner.demos_in_rl:  # demonstrations train D only: drop them from the RL update
                 agent = (~batch.is_demo).to(weight.dtype)
@@ -87,9 +138,7 @@ class Learner:
         self.steps += 1
         if self.steps % self.config.learner.target_update_period == 0:
             self.target.load_state_dict(self.networks.state_dict())
-        values = torch.stack([value.float() for value in metrics.values()]).tolist()
-        scalars = dict(zip(metrics, values, strict=True)) | {"learner_step": float(self.steps)}
-        return StepResult(scalars, None if priorities is None else priorities.cpu().numpy())
+        return PendingStep(metrics, priorities)
 
     def _fit_features(self, batch: Batch) -> None:
         """Fix every encoder's feature standardisation from the first batch (agent and demo rows alike)."""
@@ -112,7 +161,7 @@ class Learner:
         return discriminator_step(
             self.discriminator, self.discriminator_optimizer, self.config.discriminator, sets, self.generator,
             # an extra backward pass through D: only for rows that are written
-            constraint_grad_norm=self.reports(self.steps + 1),
+            constraint_grad_norm=self.reports(self.steps + 1), precision=self.precision,
         )  # fmt: skip
 
     def reports(self, step: int) -> bool:
@@ -147,22 +196,23 @@ class Learner:
         assert self.discriminator is not None
         frames = batch.reward_observation
         with torch.no_grad():
-            if frames is None:
-                per_step = losses.imitation_reward(self.discriminator(batch.next_observation))[:, None]
-            else:
-                logits = self.discriminator(flatten_steps(frames))
-                per_step = losses.imitation_reward(logits).view(batch.size, -1)
+            with self.autocast():
+                logits = self.discriminator(batch.next_observation if frames is None else flatten_steps(frames))
+            per_step = losses.imitation_reward(logits.float()).view(batch.size, -1)
         return (batch.reward_discount * per_step).sum(1)
 
     def _update_critic(
         self, batch: Batch, features: Tensor, rewards: Tensor, weight: Tensor
     ) -> tuple[dict[str, Tensor], Tensor]:
         critic = self.networks.critic
-        with torch.no_grad():
+        with torch.no_grad(), self.autocast():
             next_features = self.target.encoder(batch.next_observation)
             next_action = self.target.policy(next_features)
-            next_probs = self.target.critic(next_features, next_action).softmax(-1)
-        logits = critic(features, batch.action)
+            next_logits = self.target.critic(next_features, next_action)
+        next_probs = next_logits.float().softmax(-1)
+        with self.autocast():
+            logits = critic(features, batch.action)
+        logits = logits.float()  # the categorical projection and cross-entropy in float32
         loss, per_example = losses.d4pg_critic_loss(logits, next_probs, rewards, batch.discount, critic.atoms, weight)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -174,8 +224,9 @@ class Learner:
         critic = self.networks.critic
         critic.requires_grad_(False)  # the DPG gradient flows through the critic, not into it
         try:
-            logits = critic(features, self.networks.policy(features))
-            loss, metrics = losses.dpg_policy_loss(logits, critic.atoms)
+            with self.autocast():
+                logits = critic(features, self.networks.policy(features))
+            loss, metrics = losses.dpg_policy_loss(logits.float(), critic.atoms)
             self.policy_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.policy_optimizer.step()
@@ -185,7 +236,9 @@ class Learner:
 
     def _update_bc(self, batch: Batch) -> dict[str, Tensor]:
         demos = take(batch.observation, batch.is_demo)
-        loss, metrics = losses.bc_loss(self.networks.act(demos), batch.action[batch.is_demo])
+        with self.autocast():
+            actions = self.networks.act(demos)
+        loss, metrics = losses.bc_loss(actions.float(), batch.action[batch.is_demo])
         self.policy_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.policy_optimizer.step()

@@ -139,8 +139,9 @@ def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], repla
         learner = Learner(config, *spaces)
         params = params_handle.connect()
         job = LearnerRun(config, learner, replay, params, run, log)
-        log.info("%d demonstrations from %s; method %s on %s", count, demos.train, config.learner.method,
-                 learner.device)  # fmt: skip
+        log.info("%d demonstrations from %s; method %s on %s, encoders %s, precision %s", count, demos.train,
+                 config.learner.method, learner.device, "compiled" if learner.compiled else "eager",
+                 learner.precision or torch.float32)  # fmt: skip
         if resume_from is not None:
             job.restore(resume_from)
         elif uses_random_tables(config):

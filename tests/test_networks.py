@@ -6,9 +6,17 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from torch import nn
 
-from trail.networks import ActorCritic, Discriminator, ResidualEncoder, parameter_count
+from trail.networks import (
+    ActorCritic,
+    Discriminator,
+    ResidualEncoder,
+    instance_norm,
+    parameter_count,
+    to_float_images,
+)
 from trail.synthetic import features_spaces, pixel_spaces
 
 CAMERAS = {1: ("pixels_front",), 2: ("pixels_front_left", "pixels_front_right")}
@@ -96,3 +104,33 @@ def test_standardised_features_are_clipped():
     torch.testing.assert_close(nets.encoder.feature_std, torch.tensor([1.0, 1e-2]))
     out = nets.encoder({"features": torch.tensor([[3.0, 5.0]])})
     torch.testing.assert_close(out, torch.tensor([[2.0, 10.0]]))  # (5 - 1) / 0.01 clipped to 10
+
+
+def test_instance_norm_matches_torch_instance_norm_in_value_and_gradient():
+    torch.manual_seed(0)
+    norm = torch.nn.InstanceNorm2d(6, affine=True)
+    with torch.no_grad():
+        norm.weight.uniform_(0.5, 1.5)
+        norm.bias.uniform_(-0.5, 0.5)
+    x = (torch.randn(4, 6, 9, 7) * 3 + 1).requires_grad_(True)
+    for fn in (norm, lambda t: instance_norm(norm, t)):
+        out = fn(x)
+        grads = torch.autograd.grad((out * torch.linspace(-1, 1, out.numel()).view_as(out)).sum(),
+                                    [x, norm.weight, norm.bias])  # fmt: skip
+        if fn is norm:
+            expected, expected_grads = out, grads
+    torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+    for grad, want in zip(grads, expected_grads, strict=True):
+        torch.testing.assert_close(grad, want, rtol=1e-4, atol=1e-5)
+    # each (sample, channel) plane is standardised before the affine map
+    plain = instance_norm(torch.nn.InstanceNorm2d(6, affine=True), x.detach())
+    torch.testing.assert_close(plain.mean((2, 3)), torch.zeros(4, 6), atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize(("height", "width", "size"), [(64, 64, 48), (32, 40, 24), (20, 20, 32), (45, 64, 16)])
+def test_area_resize_equals_torch_area_interpolation(height, width, size):
+    frames = torch.randint(0, 256, (3, height, width, 3), dtype=torch.uint8)
+    images = to_float_images(frames, size)
+    reference = F.interpolate(frames.permute(0, 3, 1, 2).float() / 255.0, size=(size, size), mode="area")
+    assert images.shape == (3, 3, size, size)
+    torch.testing.assert_close(images, reference, rtol=1e-5, atol=1e-6)

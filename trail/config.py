@@ -127,6 +127,16 @@ class LearnerConfig(_Section):
     # Publish parameters to actors every this many learner steps.
     publish_period: int = Field(default=100, gt=0)
     seed: int = 0
+    # torch.compile the pixel encoders (inductor: fused norm, ELU and shortcut kernels). The first steps
+    # compile, ~50 s on 2 cores (a few s once inductor's cache in /tmp holds them); without a C++ compiler on a
+    # CPU machine the learner warns and stays eager.
+    compile: bool = True
+    # Autocast dtype of the network passes (losses and the categorical projection stay float32). auto:
+    # bfloat16 on a CUDA device that supports it, else float32.
+    precision: Literal["auto", "float32", "bfloat16"] = "auto"
+    # Sample the next batch, and copy it to the device on a side stream, while the current step runs (its
+    # priorities then reach the replay one sample later). auto: on for CUDA, off for the CPU.
+    prefetch: Literal["auto", "on", "off"] = "auto"
 
     @model_validator(mode="after")
     def _support(self) -> LearnerConfig:
@@ -183,6 +193,10 @@ class ActorConfig(_Section):
     """Actor processes: exploration and actor early stopping (AES, paper section 5)."""
 
     noise_sigma: float = Field(default=0.3, ge=0.0)
+    # Environments one actor process steps together: one batched policy forward and one batched AES
+    # discriminator forward per step for all of them; each env keeps its own episode, AES state, noise
+    # stream and chunks. 8: measured by benchmarks/actor_step.py (docs/benchmarks.md); ~20 MiB per env.
+    envs_per_actor: int = Field(default=8, gt=0)
     # Transitions per chunk an actor writes into the replay (the episode's last chunk may be shorter).
     chunk_size: int = Field(default=50, gt=0)
     param_sync_period: int = Field(default=100, gt=0)

@@ -8,6 +8,7 @@ augmentation is then just a zero image, and adding a camera adds no parameters.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Mapping, Sequence
@@ -41,6 +42,12 @@ def layer_norm_mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn
     return nn.Sequential(*layers)
 
 
+def instance_norm(norm: nn.InstanceNorm2d, x: Tensor) -> Tensor:
+    """``norm(x)`` computed as a group norm with one channel per group: the same statistics and affine map,
+    ~6x faster on the CPU than instance_norm's batch-norm route (which repeats the parameters per sample)."""
+    return F.group_norm(x, norm.num_features, norm.weight, norm.bias, norm.eps)
+
+
 class _ResidualBlock(nn.Module):
     """Two pre-activation 3x3 convs, the first with stride 2; parameter-free shortcut (pool + zero pad)."""
 
@@ -53,8 +60,8 @@ class _ResidualBlock(nn.Module):
         self.extra_channels = out_channels - in_channels
 
     def forward(self, x: Tensor) -> Tensor:
-        h = self.conv1(F.elu(self.norm1(x)))
-        h = self.conv2(F.elu(self.norm2(h)))
+        h = self.conv1(F.elu(instance_norm(self.norm1, x)))
+        h = self.conv2(F.elu(instance_norm(self.norm2, h)))
         shortcut = F.avg_pool2d(x, 2, ceil_mode=True)
         if self.extra_channels > 0:
             shortcut = F.pad(shortcut, (0, 0, 0, 0, 0, self.extra_channels))
@@ -84,7 +91,7 @@ class ResidualEncoder(nn.Module):
 
     def forward(self, images: Tensor) -> Tensor:
         h = self.blocks(self.stem(images))
-        h = F.elu(self.head(F.elu(self.head_norm(h))))
+        h = F.elu(self.head(F.elu(instance_norm(self.head_norm, h))))
         return h.flatten(1)
 
 
@@ -92,8 +99,28 @@ def to_float_images(frames: Tensor, size: int | None = None) -> Tensor:
     """uint8 [B, H, W, 3] frames -> float [B, 3, H, W] in [0, 1], optionally area-resized to size x size."""
     images = frames.permute(0, 3, 1, 2).float().div_(255.0)
     if size is not None and images.shape[-2:] != (size, size):
-        images = F.interpolate(images, size=(size, size), mode="area")
+        height, width = images.shape[-2:]
+        rows, columns = area_weights(height, size, images), area_weights(width, size, images)
+        images = rows @ images @ columns.T
     return images
+
+
+def area_weights(length: int, size: int, like: Tensor) -> Tensor:
+    """[size, length] averaging matrix of area interpolation (adaptive average pooling) along one axis.
+
+    Area resizing is separable, so ``rows @ image @ columns.T`` is F.interpolate(mode="area"): two small
+    matmuls instead of adaptive_avg_pool2d, which took ~5% of a learner step on the CPU.
+    """
+    return _area_weights(length, size).to(like.device, like.dtype)
+
+
+@functools.cache
+def _area_weights(length: int, size: int) -> Tensor:
+    weights = torch.zeros(size, length)
+    for i in range(size):
+        start, end = (i * length) // size, -(-((i + 1) * length) // size)
+        weights[i, start:end] = 1.0 / (end - start)
+    return weights
 
 
 # Standardised features: a dimension that does not vary in the fitting batch (a touch sensor before any

@@ -213,6 +213,7 @@ def _state(pid: int) -> str:
         return "Z"
 
 
+@pytest.mark.slow  # ~40 s; two cameras are covered fast by tests/test_networks.py and tests/tasks (fast suite < 10 min)
 def test_ci_run_on_sawyer_lift_learns_from_both_cameras(tmp_path):
     """The Sawyer workspace in the same loop: its demos recorded, both actors' data in, parameters out."""
     run = tmp_path / "run"

@@ -19,8 +19,12 @@ CI = str(ROOT / "configs" / "ci.yaml")
 DEMO_VARIANT = {"image_size": 32}  # configs/ci.yaml's observation: its demos must be recorded the same way
 
 
-def _run(*command: str, cwd: Path, timeout: float) -> subprocess.CompletedProcess:
-    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=os.environ.copy())
+def _run(*command: str, cwd: Path, timeout: float, compile_: bool = False) -> subprocess.CompletedProcess:
+    """`compile_`: let the run torch.compile its learner (tests/conftest.py turns it off for the suite)."""
+    env = os.environ.copy()
+    if compile_:
+        env.pop("TORCH_COMPILE_DISABLE", None)
+    return subprocess.run(command, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def _learner_steps(run: Path) -> int:
@@ -57,9 +61,10 @@ def test_relative_out_run_dir_and_demos_work_from_any_working_directory(tmp_path
 
 @pytest.mark.slow
 def test_plain_trail_launch_records_its_demos_and_trains(tmp_path: Path) -> None:
-    """The README's main command exactly, its 10 minutes shortened: the paper's TRAIL on jaco/lift from pixels."""
+    """The README's main command exactly, its 10 minutes shortened: the paper's TRAIL on jaco/lift from pixels,
+    its learner compiled as by default."""
     launched = _run(sys.executable, "-m", "trail.cli.launch", "--set", "launch.max_wall_seconds=150", cwd=tmp_path,
-                    timeout=900)  # fmt: skip
+                    timeout=900, compile_=True)  # fmt: skip
     assert launched.returncode == 0, launched.stdout[-2000:] + launched.stderr[-2000:]
     [run] = (tmp_path / "runs").iterdir()  # the default relative run directory, runs/<date>-<time>
     train_id, holdout_id = demos.dataset_ids("jaco/lift", {"observation": "pixels", "image_size": 64,
@@ -67,6 +72,7 @@ def test_plain_trail_launch_records_its_demos_and_trains(tmp_path: Path) -> None
     assert len(demos.load_episodes(run / "demos" / train_id)) == 100
     assert len(demos.load_episodes(run / "demos" / holdout_id)) == 25
     assert _learner_steps(run) >= 1  # trained: the paper's networks, batch 256
+    assert "encoders compiled, precision torch.float32" in (run / "logs" / "learner.log").read_text()
     assert list_checkpoints(run / "checkpoints")  # and wrote its final checkpoint
     end = json.loads((run / "run.json").read_text())["end"]
     assert end["reason"] == "reached launch.max_wall_seconds = 150" and end["code"] == 0

@@ -13,7 +13,7 @@ from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
 from trail.params import SharedParameters
 from trail.replay import LocalReplay
-from trail.replay.sampler import SampledBatch
+from trail.replay.sampler import ReplayError, SampledBatch
 from trail.synthetic import features_spaces, spurious_feature_batch
 from trail.tasks.demos import record_episode
 from trail.tasks.factory import env_from_config
@@ -113,3 +113,57 @@ def test_the_first_update_publishes_the_fitted_feature_standardisation():
         assert params.fetch(newer_than=fitted["version"]) is None  # steps 2 and 3: not due
     finally:
         params.close()
+
+
+class _CountingReplay(_SyntheticReplay):
+    """Numbers its batches (keys = the sample's index), logs every call, and is rate-limited on cue."""
+
+    def __init__(self, refuse: set[int]) -> None:
+        super().__init__()
+        self.calls: list[tuple] = []
+        self.batches: list[tuple[int, object]] = []
+        self.refuse, self.samples = refuse, 0
+
+    def sample(self, batch_size: int, constraint_size: int, timeout: float | None = None) -> SampledBatch:
+        if self.samples in self.refuse and timeout == 0.0:
+            self.refuse.discard(self.samples)
+            self.calls.append(("refused", self.samples))
+            raise ReplayError("rate-limited")
+        sampled = super().sample(batch_size, constraint_size, timeout)
+        self.calls.append(("sample", self.samples))
+        self.batches.append((self.samples, sampled.batch))
+        self.samples += 1
+        return SampledBatch(sampled.batch, keys=self.samples - 1)
+
+    def update_priorities(self, keys: object, priorities: np.ndarray) -> None:
+        self.calls.append(("priorities", keys))
+
+
+def test_prefetch_samples_the_next_batch_while_a_step_runs_and_each_batch_is_stepped_once_in_order(monkeypatch):
+    config = validate_config(
+        {"learner": {"method": "d4pgfd", "device": "cpu", "batch_size": 16, "policy_hidden_sizes": [16],
+                     "critic_hidden_sizes": [16], "prefetch": "on"}, "replay": {"constraint_batch_size": 0}}
+    )  # fmt: skip
+    learner = Learner(config, *features_spaces(8))
+    assert not LearnerLoop(validate_config({"learner": {"device": "cpu"}}), learner, None, None).prefetch  # auto
+    replay = _CountingReplay(refuse={3})  # the prefetch after step 3 finds the replay rate-limited
+    stepped: list[int] = []
+    launch = learner.launch
+
+    def spy(batch):
+        stepped.append(next(n for n, b in replay.batches if b is batch))
+        return launch(batch)
+
+    monkeypatch.setattr(learner, "launch", spy)
+    params = SharedParameters.create(learner.export_params())
+    try:
+        rows = list(LearnerLoop(config, learner, replay, params).run(max_steps=5))
+    finally:
+        params.close()
+    assert [row["learner_step"] for row in rows] == [1, 2, 3, 4, 5]
+    assert stepped == [0, 1, 2, 3, 4]  # every sampled batch stepped once, in order; none lost to the refusal
+    # Batch k+1 is sampled before step k's priorities go back; after a refusal the step waits for its own.
+    assert replay.calls == [
+        ("sample", 0), ("sample", 1), ("priorities", 0), ("sample", 2), ("priorities", 1), ("refused", 3),
+        ("priorities", 2), ("sample", 3), ("sample", 4), ("priorities", 3), ("sample", 5), ("priorities", 4),
+    ]  # fmt: skip
