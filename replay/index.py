@@ -208,16 +208,10 @@ class TableIndex:
         return table
 
     def chain(self, slots: np.ndarray, discount: float) -> Chain:
-        """The N-step window of each sampled transition (slots must be ready)."""
+        """The N-step window of each sampled transition (slots must be ready). The sampler's 1-step batches read
+        the same window from `record` instead (one gather)."""
         arrays, n = self.storage.arrays, self.n_step
         kind, reward, terminated = arrays["kind"], arrays["reward"], arrays["terminated"]
-        if n == 1:  # the paper's setting: one gather of the slots' records
-            rows = self.record[slots]
-            following = rows[:, NEXT].copy()
-            return Chain(
-                following[:, None], following, np.ones((len(slots), 1), np.float32), reward[slots][:, None],
-                self.discounts(discount)[rows[:, BOOTSTRAP]],
-            )  # fmt: skip
         reward_slots = np.empty((len(slots), n), np.int64)
         reward_discount = np.zeros((len(slots), n), np.float32)
         env_reward = np.zeros((len(slots), n), np.float32)

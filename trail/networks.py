@@ -111,16 +111,16 @@ def area_weights(length: int, size: int, like: Tensor) -> Tensor:
     Area resizing is separable, so ``rows @ image @ columns.T`` is F.interpolate(mode="area"): two small
     matmuls instead of adaptive_avg_pool2d, which took ~5% of a learner step on the CPU.
     """
-    return _area_weights(length, size).to(like.device, like.dtype)
+    return _area_weights(length, size, like.dtype, like.device)
 
 
-@functools.cache
-def _area_weights(length: int, size: int) -> Tensor:
-    weights = torch.zeros(size, length)
+@functools.cache  # per device too: no host-to-device copy on every resize of a CUDA batch
+def _area_weights(length: int, size: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+    weights = torch.zeros(size, length, dtype=torch.float64)
     for i in range(size):
         start, end = (i * length) // size, -(-((i + 1) * length) // size)
         weights[i, start:end] = 1.0 / (end - start)
-    return weights
+    return weights.to(device, dtype)
 
 
 # Standardised features: a dimension that does not vary in the fitting batch (a touch sensor before any
