@@ -1,10 +1,12 @@
 """Scripted-expert demonstrations as Minari datasets: record them in worker processes, write them, load them back.
 
-A dataset keeps only successful episodes. Each is stored losslessly (no JPEG) in Minari's HDF5 layout:
-observations (T+1 per key), actions, rewards, terminations, truncations and `infos["success"]` (T+1, the
-reset's info first). Episode metadata holds the `seed` the env was reset with and the props' `initial_poses`,
-written as flattened `initial_poses/<prop>` attributes that Minari's `get_episode_metadata` reads back as a
-nested dict; dataset metadata names the task and variant (`trail_task`, `trail_variant`).
+`trail-demos` keeps only successful episodes (`trail-teleop` keeps what its operator kept). Each is stored
+losslessly (no JPEG) in Minari's HDF5 layout: observations (T+1 per key), actions, rewards, terminations,
+truncations and `infos["success"]` (T+1, the reset's info first). Episode metadata holds the `seed` the env
+was reset with and the props' `initial_poses`, written as flattened `initial_poses/<prop>` attributes that
+Minari's `get_episode_metadata` reads back as a nested dict (a teleoperated episode adds its operator's
+`teleop_commands/<axis>`); dataset metadata names the task and variant (`trail_task`, `trail_variant`).
+`merge_datasets` joins datasets of one task and variant (scripted and teleoperated alike) into one.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,7 @@ import numpy as np
 from gymnasium.envs.registration import EnvSpec
 from minari import __version__ as minari_version
 from minari.data_collector import EpisodeBuffer
+from minari.dataset.minari_dataset import parse_dataset_id
 from minari.dataset.minari_storage import MinariStorage
 
 from trail.tasks.env import ManipulationEnv
@@ -37,6 +40,8 @@ from trail.tasks.registry import gym_id, make, resolve
 
 HOLDOUT_SEED_OFFSET = 1_000_000  # holdout episodes start at seed + this, so they never share a train seed
 _POSES_KEY = "initial_poses"
+_COMMANDS_KEY = "teleop_commands"
+COMMAND_AXES = ("x", "y", "z", "yaw", "grip")  # a teleoperated episode's commands, stored one attribute each
 _NOT_IN_ID = ("render_mode", "render_size")  # options that change nothing that is recorded
 _ENV_DEFAULTS = {
     name: p.default
@@ -63,6 +68,7 @@ class Episode:
     successes: np.ndarray  # (T+1,) bool: info["success"] after the reset and after every step
     seed: int  # the env was reset with this seed (and the expert seeded with it)
     initial_poses: dict[str, list[float]]  # prop -> [x, y, z, qw, qx, qy, qz] right after the reset
+    commands: np.ndarray | None = None  # teleoperated: the operator's (T, 5) x, y, z, yaw, grip behind each action
 
     def __len__(self) -> int:
         return len(self.rewards)
@@ -268,12 +274,15 @@ def write_dataset(
     variant: Mapping[str, Any] | None = None,
     force: bool = False,
     metadata: Mapping[str, Any] | None = None,
+    algorithm: str = "trail.tasks.scripted_expert",
+    description: str | None = None,
 ) -> Path:
     """Write `episodes` as Minari dataset `dataset_id` under `root` (a MINARI_DATASETS_PATH); returns its path.
 
     The dataset is built in a hidden sibling `.<name>.tmp-<pid>` and renamed into place once complete, so an
     interrupted write leaves nothing under the final name; with `force` an old dataset is replaced only then.
-    `metadata` adds dataset-level keys next to `trail_task` and `trail_variant`.
+    `metadata` adds dataset-level keys next to `trail_task` and `trail_variant`; `algorithm` is Minari's
+    `algorithm_name` (who made the actions: the scripted expert, or `trail.teleop` for a human).
     """
     variant = dict(variant or {})
     final = check_writable(dataset_id, root, force)
@@ -300,8 +309,9 @@ def write_dataset(
             {
                 "dataset_id": dataset_id,
                 "minari_version": minari_version,
-                "algorithm_name": "trail.tasks.scripted_expert",
-                "description": f"Successful scripted-expert episodes of {task}, variant {variant}, pixels lossless.",
+                "algorithm_name": algorithm,
+                "description": description
+                or f"Successful scripted-expert episodes of {task}, variant {variant}, pixels lossless.",
                 "trail_task": task,
                 "trail_variant": variant,
                 **(metadata or {}),
@@ -310,7 +320,13 @@ def write_dataset(
         episode_metadata = []
         for episode in episodes:
             storage.update_episodes([_buffer(episode)])
-            episode_metadata.append({f"{_POSES_KEY}/{name}": pose for name, pose in episode.initial_poses.items()})
+            meta: dict[str, Any] = {f"{_POSES_KEY}/{name}": pose for name, pose in episode.initial_poses.items()}
+            if episode.commands is not None:  # one attribute per axis: HDF5 keeps attributes under 64 kB
+                columns = np.asarray(episode.commands, np.float32).reshape(-1, len(COMMAND_AXES)).T
+                meta.update(
+                    {f"{_COMMANDS_KEY}/{axis}": column for axis, column in zip(COMMAND_AXES, columns, strict=True)}
+                )
+            episode_metadata.append(meta)
         if not episode_metadata:
             raise DemoError(f"dataset {dataset_id}: no episodes to write")
         storage.update_episode_metadata(episode_metadata, range(len(episode_metadata)))
@@ -360,12 +376,91 @@ def _mark_namespaces(root: Path, dataset_id: str) -> None:
             marker.write_text("{}")
 
 
+# ---- merging --------------------------------------------------------------------------------------------------
+def check_dataset_id(dataset_id: str) -> str:
+    """`dataset_id` if Minari can load it back: `[namespace/...]name-vN` as its `parse_dataset_id` reads ids."""
+    try:
+        parse_dataset_id(dataset_id)  # accepts a missing -vN, then fails on int(None) with a TypeError
+    except (ValueError, TypeError):
+        raise DemoError(
+            f"dataset id {dataset_id!r}: expected [namespace/...]name-vN (Minari's form), e.g. trail/jaco-lift/mixed-v0"
+        ) from None
+    return dataset_id
+
+
+def count_episodes(dataset: str | Path, root: Path | str | None = None) -> int:
+    """The number of episodes in a dataset, from its metadata only."""
+    return int(_storage(dataset, root).total_episodes)
+
+
+def _source_metadata(source: str | Path, root: Path | str | None) -> tuple[str, dict[str, Any], str]:
+    """(trail_task, trail_variant, algorithm_name) of a dataset; one trail did not write has no task and is refused."""
+    metadata = _storage(source, root).metadata
+    if not isinstance(metadata.get("trail_task"), str):
+        raise DemoError(f"demonstration dataset {str(source)!r} has no trail_task metadata (not written by trail)")
+    return (
+        metadata["trail_task"],
+        dict(metadata.get("trail_variant") or {}),
+        str(metadata.get("algorithm_name") or "unknown"),
+    )
+
+
+def _common_env(names: Sequence[str], sources: Sequence[tuple[str, dict[str, Any], str]]) -> tuple[str, dict[str, Any]]:
+    """The task and variant every source shares; any other would record other observation spaces."""
+    task, variant, _ = sources[0]
+    for name, (other_task, other_variant, _) in zip(names[1:], sources[1:], strict=True):
+        # Equal envs share a dataset id: defaults spelt out (as trail-launch records them) or left out match.
+        if dataset_ids(other_task, other_variant) != dataset_ids(task, variant):
+            raise DemoError(
+                f"cannot merge {name!r} (task {other_task}, variant {other_variant}) with {names[0]!r} "
+                f"(task {task}, variant {variant}): sources must share task and variant"
+            )
+    return task, variant
+
+
+def merge_datasets(
+    sources: Sequence[str | Path], dataset_id: str, root: Path | str | None = None, *, force: bool = False
+) -> Path:
+    """Write every episode of `sources` (ids under `root` or directories), in order, as dataset `dataset_id`.
+
+    Sources must share `trail_task` and `trail_variant`. Each is read before the written dataset is renamed into
+    place, so with `force` the target may be one of the sources: it is replaced only once the merge is complete.
+    """
+    paths = [sources] if isinstance(sources, str | Path) else list(sources)
+    names = [str(source) for source in paths]
+    if len(paths) < 2:
+        raise DemoError(f"merging needs at least 2 source datasets, got {len(paths)}: {', '.join(names) or 'none'}")
+    check_dataset_id(dataset_id)
+    metadata = [_source_metadata(source, root) for source in paths]
+    task, variant = _common_env(names, metadata)
+    check_writable(dataset_id, root, force)
+    algorithms = list(dict.fromkeys(algorithm for _, _, algorithm in metadata))
+    return write_dataset(
+        dataset_id,
+        (episode for source in paths for episode in load_episodes(source, root)),
+        root,
+        task=task,
+        variant=variant,
+        force=force,
+        metadata={"trail_merged_from": names},
+        algorithm=algorithms[0] if len(algorithms) == 1 else "mixed: " + ", ".join(algorithms),
+        description=f"Merge of the demonstration datasets {', '.join(names)} of {task}, variant {variant}.",
+    )
+
+
 # ---- loading --------------------------------------------------------------------------------------------------
 def _poses(metadata: Mapping[str, Any], dataset: str | Path) -> dict[str, list[float]]:
     poses = metadata.get(_POSES_KEY)
     if not isinstance(poses, Mapping) or not poses:
         raise DemoError(f"demonstration dataset {str(dataset)!r} has episodes without {_POSES_KEY} metadata")
     return {name: [float(x) for x in np.asarray(pose).ravel()] for name, pose in poses.items()}
+
+
+def _commands(metadata: Mapping[str, Any]) -> np.ndarray | None:
+    columns = metadata.get(_COMMANDS_KEY)
+    if not isinstance(columns, Mapping):
+        return None
+    return np.stack([np.asarray(columns[axis], np.float32) for axis in COMMAND_AXES], axis=1)
 
 
 def load_episodes(dataset: str | Path, root: Path | str | None = None) -> list[Episode]:
@@ -389,6 +484,7 @@ def load_episodes(dataset: str | Path, root: Path | str | None = None) -> list[E
                 successes=np.asarray(successes, dtype=bool),
                 seed=int(meta.get("seed", -1)),
                 initial_poses=_poses(meta, dataset),
+                commands=_commands(meta),
             )
         )
     return episodes

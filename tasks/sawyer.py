@@ -177,6 +177,7 @@ class SawyerWorkspace(Workspace):
     tcp_key = "tcp_pos"
     preshape = 0.25  # jaws 64 mm apart: clear of a 5 cm block
     finger_still_speed = 0.005  # m/s
+    twist_actions = True
     # Table 1(b), in its order.
     sensors: ClassVar[dict[str, tuple[tuple[str, str], ...]]] = {
         "arm_joint_pos": tuple(("jointpos", j) for j in arm_joints),

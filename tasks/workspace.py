@@ -96,6 +96,7 @@ class Workspace(abc.ABC):
     tcp_key: ClassVar[str]  # the observation key holding the tool centre point's position
     preshape: ClassVar[float] = 0.6  # expert's hand closure while approaching a prop (0 open, 1 squeeze)
     finger_still_speed: ClassVar[float] = 0.1  # finger joint speed below which a closing hand has stalled
+    twist_actions: ClassVar[bool] = False  # actions are joint velocities; True: the TCP's twist and a grip
 
     @abc.abstractmethod
     def build(self, appearance: str | None) -> mjcf.RootElement:

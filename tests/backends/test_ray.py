@@ -36,6 +36,7 @@ def _listening(root: int) -> set[tuple[str, int, str]]:
     return found
 
 
+@pytest.mark.slow  # about 80 s: .ci/run runs it after the fast suite
 def test_ray_run_replaces_a_killed_worker_binds_loopback_checkpoints_and_resumes(tmp_path):
     run, before = tmp_path / "run", _shm()
     metrics = run / "metrics.jsonl"

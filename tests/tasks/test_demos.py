@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import types
 import warnings
@@ -19,6 +20,9 @@ from trail.tasks import demos, make
 TASK = "jaco/lift"
 VARIANT = {"episode_length": 100}  # the lift expert succeeds well within 100 steps; keeps the file fast
 TRAIN_ID, HOLDOUT_ID = demos.dataset_ids(TASK, VARIANT)
+TELEOP_ID = TRAIN_ID.replace("expert-v0", "teleop-v0")
+MIXED_ID = TRAIN_ID.replace("expert-v0", "mixed-v0")
+SCRIPTED = "trail.tasks.scripted_expert"
 
 
 @pytest.fixture(scope="module")
@@ -196,6 +200,126 @@ def test_two_workers_record_the_same_episodes(recording: demos.Recording) -> Non
     result = demos.record(TASK, 2, seed=0, workers=2, variant=VARIANT)
     for parallel, serial in zip(result.episodes, recording.episodes[:2], strict=True):
         _assert_same(parallel, serial)
+
+
+def _copy(root: Path, into: Path, dataset_id: str = TRAIN_ID, **metadata: object) -> Path:
+    """A copy of the written train dataset as `dataset_id` under `into`, its dataset metadata updated."""
+    copy = shutil.copytree(root / TRAIN_ID, into / dataset_id)
+    if metadata:
+        (copy / "data" / "metadata.json").write_text(
+            json.dumps({**json.loads((copy / "data" / "metadata.json").read_text()), **metadata})
+        )
+    return copy
+
+
+def test_merge_keeps_every_episode_in_order_with_its_seed(
+    root: Path, recording: demos.Recording, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    teleop = [recording.episodes[2], recording.episodes[0]]
+    demos.write_dataset(TELEOP_ID, teleop, tmp_path, task=TASK, variant=VARIANT, algorithm="trail.teleop")
+    path = demos.merge_datasets([root / TRAIN_ID, TELEOP_ID], MIXED_ID, tmp_path)
+    assert path == tmp_path / MIXED_ID and _hidden(tmp_path) == []
+    merged = demos.load_episodes(MIXED_ID, tmp_path)
+    assert [e.seed for e in merged] == [0, 1, 2, 2, 0]
+    for loaded, recorded in zip(merged, [*recording.episodes, *teleop], strict=True):
+        _assert_same(loaded, recorded)
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    dataset = minari.load_dataset(MIXED_ID)
+    assert dataset.total_episodes == 5 and dataset.total_steps == 500
+    metadata = dataset.storage.metadata
+    assert metadata["trail_merged_from"] == [str(root / TRAIN_ID), TELEOP_ID]
+    assert metadata["algorithm_name"] == f"mixed: {SCRIPTED}, trail.teleop"
+    assert (metadata["trail_task"], metadata["trail_variant"]) == (TASK, VARIANT)
+    assert "merge" in metadata["description"].lower() and TELEOP_ID in metadata["description"]
+    assert [m["seed"] for m in dataset.storage.get_episode_metadata(range(5))] == [0, 1, 2, 2, 0]
+
+
+@pytest.mark.parametrize(
+    ("changed", "shown"),
+    [({"trail_task": "jaco/stack"}, "task jaco/stack"), ({"trail_variant": {"episode_length": 50}}, "50")],
+)
+def test_merge_refuses_another_task_or_variant_and_writes_nothing(
+    root: Path, tmp_path: Path, changed: dict, shown: str
+) -> None:
+    other = _copy(root, tmp_path / "other", **changed)
+    with pytest.raises(demos.DemoError) as error:
+        demos.merge_datasets([TRAIN_ID, other], MIXED_ID, root)
+    message = str(error.value)
+    assert str(other) in message and shown in message and TASK in message and "\n" not in message
+    assert not (root / MIXED_ID).exists() and _hidden(root) == []
+
+
+def test_merge_takes_a_variant_that_spells_out_the_env_defaults(root: Path, tmp_path: Path) -> None:
+    """trail-launch records its demos with image_size, observation and episode_length written out."""
+    spelt = _copy(root, tmp_path / "spelt", trail_variant={**VARIANT, "image_size": 64, "observation": "pixels"})
+    demos.merge_datasets([root / TRAIN_ID, spelt], MIXED_ID, tmp_path)
+    assert demos.count_episodes(MIXED_ID, tmp_path) == 2 * demos.count_episodes(TRAIN_ID, root)
+
+
+@pytest.mark.parametrize(
+    ("sources", "dataset_id", "match"),
+    [
+        ([TRAIN_ID], MIXED_ID, "at least 2"),
+        ([TRAIN_ID, "trail/jaco-none/expert-v0"], MIXED_ID, "trail/jaco-none/expert-v0.*not found"),
+        ([TRAIN_ID, TRAIN_ID], "trail/mixed", "'trail/mixed'.*name-vN"),
+        ([TRAIN_ID, TRAIN_ID], "../mixed-v0", "name-vN"),
+    ],
+)
+def test_merge_refuses_bad_sources_and_ids(root: Path, sources: list[str], dataset_id: str, match: str) -> None:
+    with pytest.raises(demos.DemoError, match=match) as error:
+        demos.merge_datasets(sources, dataset_id, root)
+    assert "\n" not in str(error.value) and _hidden(root) == []
+
+
+def test_merge_refuses_an_existing_target_unless_forced_even_onto_a_source(root: Path, tmp_path: Path) -> None:
+    _copy(root, tmp_path)
+    before = (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes()
+    with pytest.raises(demos.DemoError, match="--force"):
+        demos.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path)
+    assert (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes() == before
+    demos.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path, force=True)
+    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [0, 1, 2, 0, 1, 2]
+    assert demos.count_episodes(TRAIN_ID, tmp_path) == 6 and _hidden(tmp_path) == []
+    metadata = json.loads((tmp_path / TRAIN_ID / "data" / "metadata.json").read_text())
+    assert metadata["algorithm_name"] == SCRIPTED and metadata["trail_merged_from"] == [TRAIN_ID, str(root / TRAIN_ID)]
+
+
+@pytest.mark.parametrize(
+    ("argv", "shown"),
+    [
+        ([], "--task"),
+        (["--into", MIXED_ID], "--into needs --merge"),
+        (["--merge", "a", "b"], "--merge needs --into"),
+        (["--merge", "--into", MIXED_ID], "--merge"),
+        (["--merge", "a", "b", "--into", MIXED_ID, "--task", TASK], "--merge takes no --task"),
+        (["--merge", TRAIN_ID, "--into", MIXED_ID], "at least 2"),
+        (["--merge", TRAIN_ID, "trail/jaco-none/expert-v0", "--into", MIXED_ID], "not found"),
+        (["--merge", TRAIN_ID, TRAIN_ID, "--into", "mixed"], "name-vN"),
+        (["--merge", TRAIN_ID, TRAIN_ID, "--into", TRAIN_ID], "--force"),
+    ],
+)
+def test_cli_merge_usage_errors_exit_2_with_one_line(
+    argv: list[str], shown: str, root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main([*argv, "--out", str(root)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("trail-demos: error:") and captured.err.count("\n") == 1
+    assert shown in captured.err and captured.out == ""
+    assert not (root / MIXED_ID).exists() and _hidden(root) == []
+
+
+def test_cli_merges_and_reports_each_source(root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _copy(root, tmp_path, TELEOP_ID, algorithm_name="trail.teleop")
+    argv = ["--merge", str(root / TRAIN_ID), TELEOP_ID, "--into", MIXED_ID, "--out", str(tmp_path)]
+    assert cli.main(argv) == 0
+    captured = capsys.readouterr()
+    assert captured.err == "" and captured.out.count("\n") == 1
+    assert MIXED_ID in captured.out and "6 episodes" in captured.out
+    assert f"3 from {root / TRAIN_ID}" in captured.out and f"3 from {TELEOP_ID}" in captured.out
+    assert [e.seed for e in demos.load_episodes(MIXED_ID, tmp_path)] == [0, 1, 2, 0, 1, 2]
+    assert cli.main(argv) == 2 and "--force" in capsys.readouterr().err
+    assert cli.main([*argv, "--force"]) == 0
 
 
 def test_cli_records_both_splits_and_respects_force(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

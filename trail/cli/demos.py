@@ -1,4 +1,5 @@
-"""``trail-demos``: record scripted-expert demonstrations of a task as a train and a holdout Minari dataset."""
+"""``trail-demos``: record scripted-expert demonstrations of a task as a train and a holdout Minari dataset,
+or merge demonstration datasets of one task (scripted, teleoperated) into one."""
 
 from __future__ import annotations
 
@@ -22,9 +23,10 @@ def parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog=PROG,
         description="Record successful scripted-expert episodes of a task as Minari datasets "
-        "trail/<task>[-<variant>]/expert-v0 (train) and .../holdout-v0 (holdout, from other seeds).",
+        "trail/<task>[-<variant>]/expert-v0 (train) and .../holdout-v0 (holdout, from other seeds); "
+        "or, with --merge, join datasets of one task and variant into one.",
     )
-    parser.add_argument("--task", required=True, help="task name, e.g. jaco/lift (see trail.tasks.names())")
+    parser.add_argument("--task", help="task name, e.g. jaco/lift (see trail.tasks.names()); required unless --merge")
     parser.add_argument("--episodes", type=int, default=100, metavar="N", help="successful train episodes to keep")
     parser.add_argument("--holdout", type=int, default=25, metavar="N", help="successful holdout episodes (0: none)")
     parser.add_argument(
@@ -37,7 +39,30 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--force", action="store_true", help="replace datasets that already exist")
     add_set_argument(parser, "sets", "task variant option, e.g. --set distractors=2 --set appearance=expert")
     parser.add_argument("--preview", metavar="PNG", help="only render the task's first and success frames to PNG")
+    parser.add_argument(
+        "--merge",
+        nargs="+",
+        metavar="SRC",
+        help="instead of recording, merge these datasets (ids under --out, or directories) in order; needs --into",
+    )
+    parser.add_argument("--into", metavar="DATASET_ID", help="id of the merged dataset, e.g. trail/jaco-lift/mixed-v0")
     return parser
+
+
+def _check_mode(args: argparse.Namespace) -> None:
+    """Record mode needs --task; merge mode needs --merge and --into together and takes no recording-only option."""
+    if args.merge is None:
+        if args.into is not None:
+            raise UsageError("--into needs --merge SRC [SRC ...]")
+        if args.task is None:
+            raise UsageError("the following arguments are required: --task (or --merge SRC [SRC ...] --into ID)")
+        return
+    if args.into is None:
+        raise UsageError("--merge needs --into DATASET_ID")
+    given = {"--task": args.task, "--set": args.sets, "--preview": args.preview}
+    extra = [flag for flag, value in given.items() if value]
+    if extra:
+        raise UsageError(f"--merge takes no {', '.join(extra)}: the sources' metadata names the task and variant")
 
 
 def parse_variant(sets: Sequence[str]) -> dict[str, Any]:
@@ -113,14 +138,36 @@ def _preview(task: str, variant: dict[str, Any], path: str) -> int:
     return 0
 
 
+def _merge(sources: Sequence[str], dataset_id: str, out: str | None, force: bool) -> int:
+    """Merge `sources` into `dataset_id` under `out`; every refusal is one line and exit code 2."""
+    from trail.tasks import demos
+
+    root = demos.datasets_root(out)
+    try:
+        counts = [demos.count_episodes(source, root) for source in sources]
+        demos.merge_datasets(sources, dataset_id, root, force=force)
+    except demos.DemoError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    parts = ", ".join(f"{count} from {source}" for source, count in zip(sources, counts, strict=True))
+    print(f"{PROG}: wrote {dataset_id} under {root}: {sum(counts)} episodes ({parts})", flush=True)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
+        _check_mode(args)
         variant = parse_variant(args.sets)
         _check_counts(args)
     except (UsageError, ValueError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
+    if args.merge is not None:
+        return _merge(args.merge, args.into, args.out, args.force)
 
     # The task modules (MuJoCo, dm_control, Minari) load only now, so --help and usage errors stay fast.
     from trail.tasks import demos

@@ -1,0 +1,140 @@
+"""trail-teleop's server and command line, driven over its websocket as the page drives it (no browser)."""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import websocket
+
+from trail.cli.teleop import main
+from trail.tasks import demos
+from trail.teleop.server import decode_frame
+
+ROOT = Path(__file__).resolve().parents[2]
+_spec = importlib.util.spec_from_file_location("teleop_latency", ROOT / "benchmarks" / "teleop_latency.py")
+_benchmark = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_benchmark)
+listening_addresses = _benchmark.listening_addresses  # /proc/net/tcp, shared with the browser test
+
+TRAIN = "trail/jaco-lift-episode_length5/teleop-v0"
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _start(out: Path, port: int) -> subprocess.Popen:
+    command = [sys.executable, "-m", "trail.cli.teleop", "--task", "jaco/lift", "--out", str(out), "--episodes", "2",
+               "--holdout", "0", "--set", "episode_length=5", "--port", str(port), "--view-size", "0"]  # fmt: skip
+    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _connect(port: int, server: subprocess.Popen, timeout: float = 60.0) -> websocket.WebSocket:
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return websocket.create_connection(f"ws://127.0.0.1:{port}/ws", timeout=10)
+        except OSError:
+            assert server.poll() is None, server.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+
+
+def _until(ws: websocket.WebSocket, state: str) -> tuple[dict, list[float]]:
+    """Frames until one in `state`; their arrival times."""
+    times = []
+    while True:
+        header, jpeg = decode_frame(ws.recv())
+        times.append(time.monotonic())
+        assert jpeg[:2] == b"\xff\xd8"  # a JPEG
+        if header["state"] == state:
+            return header, times
+
+
+def test_usage_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
+    port = _free_port()
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", port))
+        taken.listen()
+        assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--port", str(port)]) == 2
+    assert main(["--task", "jaco/lfit", "--out", str(tmp_path)]) == 2
+    assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--episodes", "0"]) == 2
+    assert main(["--task", "jaco/lift"]) == 2
+    (tmp_path / "trail/jaco-lift/teleop-v0").mkdir(parents=True)
+    assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--port", str(_free_port())]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 5 and all(line.startswith("trail-teleop: error: ") for line in lines), lines
+    assert f"127.0.0.1:{port} is in use" in lines[0] and "jaco/lfit" in lines[1] and "--episodes 0" in lines[2]
+    assert "--out" in lines[3] and "already exists; pass --force" in lines[4]
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["jaco-lift", "teleop-v0", "trail"]  # nothing written
+
+
+def test_a_session_runs_in_real_time_pauses_when_the_page_goes_and_resumes_after_an_interrupt(tmp_path):
+    port = _free_port()
+    server = _start(tmp_path, port)
+    try:
+        ws = _connect(port, server)
+        assert listening_addresses(port) == {"127.0.0.1"}
+        page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10).read().decode()
+        assert '"KeyW": ["y", 1.0]' in page and "/*KEYS*/" not in page
+        header, _ = decode_frame(ws.recv())
+        assert (header["state"], header["step"], header["seed"], header["period_ms"]) == ("ready", 0, 0, 50.0)
+
+        for bad in ("not json", '{"type": "command", "x": "fast"}', '{"no": "type"}', '{"type": "format"}'):
+            ws.send(bad)  # ignored
+        ws.send(json.dumps({"type": "command", "seq": 1, "x": 1.0}))
+        header, _ = _until(ws, "running")
+        ws.close()  # the tab closes mid-episode: the episode waits
+        time.sleep(0.5)
+        ws = _connect(port, server)
+        paused, _ = decode_frame(ws.recv())
+        assert paused["state"] == "paused" and paused["pause_reason"] == "the page was closed"
+        assert 1 <= paused["step"] < 5
+        ws.send(json.dumps({"type": "resume"}))
+        header, times = _until(ws, "ended")
+        assert header["step"] == 5 and header["seq"] == 0  # the new page's command (none yet) drives it
+        gaps = [b - a for a, b in itertools.pairwise(times[1:])]
+        assert all(0.02 < gap < 0.2 for gap in gaps), gaps  # 20 Hz, not as fast as it can
+        ws.send(json.dumps({"type": "keep"}))
+        header, _ = decode_frame(ws.recv())
+        assert header["kept"] == {"train": 1} and header["seed"] == 1
+        ws.close()
+        server.send_signal(signal.SIGINT)
+        _, err = server.communicate(timeout=30)
+        assert server.returncode == 130 and "1 kept episodes staged in" in err
+        assert not (tmp_path / TRAIN).exists() and len(list((tmp_path / ".trail-teleop").rglob("*.npz"))) == 1
+
+        server = _start(tmp_path, port)  # the same command again goes on from there
+        ws = _connect(port, server)
+        header, _ = decode_frame(ws.recv())
+        assert header["kept"] == {"train": 1} and header["seed"] == 1
+        ws.send(json.dumps({"type": "discard"}))
+        header, _ = decode_frame(ws.recv())
+        assert header["seed"] == 2 and header["discarded"] == 1
+        ws.send(json.dumps({"type": "command", "seq": 7, "z": 1.0}))
+        _until(ws, "ended")
+        ws.send(json.dumps({"type": "latency", "ms": 42.0}))
+        ws.send(json.dumps({"type": "keep"}))
+        assert _until(ws, "done")[0]["kept"] == {"train": 2}
+        out, err = server.communicate(timeout=30)
+        assert server.returncode == 0, err
+        assert "resuming: 1 episodes kept earlier" in out and "latency median 42.0 ms" in out
+    finally:
+        if server.poll() is None:
+            os.kill(server.pid, signal.SIGKILL)
+            server.wait()
+    episodes = demos.load_episodes(TRAIN, tmp_path)
+    assert [e.seed for e in episodes] == [0, 2] and not (tmp_path / ".trail-teleop").exists()
+    assert episodes[1].commands[:, 2].tolist() == [1.0] * 5 and episodes[0].commands[0, 0] == 1.0

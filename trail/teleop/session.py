@@ -1,0 +1,272 @@
+"""A teleoperation session: one env stepped with the operator's commands, its episodes kept or discarded.
+
+Kept episodes are staged at once, one lossless `.npz` each, under `<root>/.trail-teleop/<dataset>/`, so an
+interrupted session loses none of them: the same command run again resumes with the episodes kept so far.
+The Minari datasets are written only when every split has its episodes, and the staging goes then.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from trail.observations import CAMERA_PREFIX
+from trail.tasks import demos
+from trail.tasks.registry import make
+from trail.teleop.commands import Command, CommandMapper
+
+STAGING = ".trail-teleop"
+ALGORITHM = "trail.teleop"
+READY, RUNNING, PAUSED, ENDED, DONE = "ready", "running", "paused", "ended", "done"
+
+
+@dataclasses.dataclass(frozen=True)
+class Split:
+    """One dataset the session fills: its id, how many episodes it wants, and its first seed."""
+
+    name: str  # "train" or "holdout"
+    dataset_id: str
+    wanted: int
+    first_seed: int
+
+
+def splits(task: str, variant: Mapping[str, Any], episodes: int, holdout: int, seed: int) -> list[Split]:
+    """The train split `trail/<task>/teleop-v0` (seeds from `seed`) and, if `holdout`, the holdout split
+    `.../teleop-holdout-v0` (seeds from seed + 1,000,000): the scripted datasets' names, a human's version."""
+    base = demos.dataset_ids(task, dict(variant))[0].rsplit("/", 1)[0]  # trail/<task>[-<variant>]
+    wanted = [Split("train", f"{base}/teleop-v0", episodes, seed)]
+    if holdout:
+        wanted.append(Split("holdout", f"{base}/teleop-holdout-v0", holdout, seed + demos.HOLDOUT_SEED_OFFSET))
+    return wanted
+
+
+class Staging:
+    """Kept episodes on disk, one `.npz` per episode and split, each written whole or not at all."""
+
+    def __init__(self, root: Path, dataset_id: str):
+        self.path = root / STAGING / dataset_id.replace("/", "--")
+
+    def files(self, split: str) -> list[Path]:
+        return sorted((self.path / split).glob("episode-*.npz"))
+
+    def save(self, split: str, index: int, episode: demos.Episode) -> Path:
+        folder = self.path / split
+        folder.mkdir(parents=True, exist_ok=True)
+        final = folder / f"episode-{index:05d}.npz"
+        partial = folder / f".episode-{index:05d}.npz.tmp-{os.getpid()}"
+        arrays = {f"observations/{key}": value for key, value in episode.observations.items()}
+        with partial.open("wb") as file:
+            np.savez(
+                file, **arrays, actions=episode.actions, rewards=episode.rewards, terminations=episode.terminations,
+                truncations=episode.truncations, successes=episode.successes,
+                commands=episode.commands if episode.commands is not None else np.zeros((0, 5), np.float32),
+                seed=np.int64(episode.seed), initial_poses=np.array(json.dumps(episode.initial_poses)),
+            )  # fmt: skip
+            file.flush()
+            os.fsync(file.fileno())
+        os.replace(partial, final)
+        return final
+
+    def load(self, split: str) -> list[demos.Episode]:
+        episodes = []
+        for path in self.files(split):
+            with np.load(path) as data:
+                episodes.append(
+                    demos.Episode(
+                        observations={k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("observations/")},
+                        actions=data["actions"], rewards=data["rewards"], terminations=data["terminations"],
+                        truncations=data["truncations"], successes=data["successes"], seed=int(data["seed"]),
+                        initial_poses=json.loads(str(data["initial_poses"])), commands=data["commands"],
+                    )
+                )  # fmt: skip
+        return episodes
+
+    def clear(self) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+        parent = self.path.parent
+        if parent.is_dir() and not any(parent.iterdir()):
+            parent.rmdir()
+
+
+class TeleopSession:
+    """The env, the episode being recorded, and the kept ones. Not thread-safe: one thread makes and calls it
+    (MuJoCo's GL context belongs to the thread that rendered first)."""
+
+    def __init__(
+        self,
+        task: str,
+        variant: Mapping[str, Any],
+        wanted: list[Split],
+        root: Path,
+        *,
+        view_size: int = 256,
+    ):
+        self.task, self.variant, self.wanted, self.root = task, dict(variant), wanted, root
+        self.staging = Staging(root, wanted[0].dataset_id)
+        self.kept = {split.name: self.staging.load(split.name) for split in wanted}
+        for split in wanted:
+            if len(self.kept[split.name]) > split.wanted:
+                raise demos.DemoError(
+                    f"{self.staging.path / split.name} holds {len(self.kept[split.name])} kept {split.name} episodes, "
+                    f"more than the {split.wanted} asked for"
+                )
+        self.resumed = sum(len(v) for v in self.kept.values())
+        self.discarded = 0
+        self.view_size = view_size
+        render = {"render_mode": "rgb_array", "render_size": view_size} if view_size else {}
+        self.env = make(task, **self.variant, **render).unwrapped
+        self.mapper = CommandMapper(self.env)
+        self.period = self.mapper.period
+        self._next_seed = {
+            split.name: max((e.seed + 1 for e in self.kept[split.name]), default=split.first_seed) for split in wanted
+        }
+        self.state = DONE
+        self.pause_reason = ""
+        if not self.done:
+            self._begin(self._next_seed[self.split.name])
+
+    # ---- what the page shows --------------------------------------------------------------------------------
+    @property
+    def split(self) -> Split:
+        """The split being filled: train first, then holdout."""
+        return next((s for s in self.wanted if len(self.kept[s.name]) < s.wanted), self.wanted[-1])
+
+    @property
+    def done(self) -> bool:
+        return all(len(self.kept[s.name]) >= s.wanted for s in self.wanted)
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "task": self.task,
+            "state": self.state,
+            "pause_reason": self.pause_reason,
+            "split": self.split.name,
+            "dataset": self.split.dataset_id,
+            "seed": self.seed,
+            "step": len(self.actions),
+            "episode_length": self.env.episode_length,
+            "success": bool(self.successes[-1]) if self.successes else False,
+            "return": float(sum(self.rewards)),
+            "kept": {s.name: len(self.kept[s.name]) for s in self.wanted},
+            "wanted": {s.name: s.wanted for s in self.wanted},
+            "discarded": self.discarded,
+            "period_ms": 1000.0 * self.period,
+        }
+
+    def view(self) -> np.ndarray:
+        """The operator's view: the cameras side by side at `view_size`, or the observation frames themselves."""
+        if self.view_size:
+            return self.env.render()
+        return np.concatenate([self.frames[-1][f"{CAMERA_PREFIX}{c}"] for c in self.env.workspace.cameras], axis=1)
+
+    # ---- what the operator does ---------------------------------------------------------------------------
+    def step(self, command: Command) -> None:
+        """One control step with `command`; the episode ends when the env truncates (or terminates)."""
+        if self.state not in (READY, RUNNING):
+            return
+        self.state = RUNNING
+        action = self.mapper(command)
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        self.frames.append(observation)
+        self.actions.append(action)
+        self.commands.append(command.as_list())
+        self.rewards.append(reward)
+        self.terminations.append(terminated)
+        self.truncations.append(truncated)
+        self.successes.append(bool(info["success"]))
+        if terminated or truncated:
+            self.state = ENDED
+
+    def pause(self, reason: str = "paused") -> None:
+        if self.state in (READY, RUNNING):
+            self.state, self.pause_reason = PAUSED, reason
+
+    def resume(self) -> None:
+        if self.state == PAUSED:
+            self.state, self.pause_reason = (RUNNING if self.actions else READY), ""
+
+    def restart(self) -> None:
+        """The episode again from its first frame (the same seed, so the same initial state)."""
+        if self.state != DONE:
+            self._begin(self.seed)
+
+    def discard(self) -> None:
+        if self.state != DONE:
+            self.discarded += 1
+            self._begin(self.seed + 1)
+
+    def keep(self) -> bool:
+        """Stage the finished episode and start the next; False if the episode has not ended."""
+        if self.state != ENDED:
+            return False
+        split = self.split
+        episode = self.episode()
+        self.staging.save(split.name, len(self.kept[split.name]), episode)
+        self.kept[split.name].append(episode)
+        self._next_seed[split.name] = self.seed + 1
+        if self.done:
+            self.state = DONE
+        else:
+            self._begin(self._next_seed[self.split.name])
+        return True
+
+    def episode(self) -> demos.Episode:
+        return demos.Episode(
+            observations={key: np.stack([frame[key] for frame in self.frames]) for key in self.frames[0]},
+            actions=np.asarray(self.actions, dtype=np.float32),
+            rewards=np.asarray(self.rewards, dtype=np.float32),
+            terminations=np.asarray(self.terminations, dtype=bool),
+            truncations=np.asarray(self.truncations, dtype=bool),
+            successes=np.asarray(self.successes, dtype=bool),
+            seed=self.seed,
+            initial_poses=self.initial_poses,
+            commands=np.asarray(self.commands, dtype=np.float32).reshape(-1, 5),
+        )
+
+    def write(self, force: bool = False, latency: Mapping[str, float] | None = None) -> list[Path]:
+        """Write every split's Minari dataset (once all are complete) and remove the staging."""
+        if not self.done:
+            raise demos.DemoError("the session's datasets are not complete yet")
+        written = []
+        for split in self.wanted:
+            episodes = self.kept[split.name]
+            metadata = {
+                "trail_first_seed": split.first_seed,
+                "trail_successes": sum(e.success for e in episodes),
+                "trail_teleop_latency_ms": dict(latency or {}),
+                "trail_written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            }
+            written.append(
+                demos.write_dataset(
+                    split.dataset_id, episodes, self.root, task=self.task, variant=self.variant, force=force,
+                    metadata=metadata, algorithm=ALGORITHM,
+                    description=f"Teleoperated episodes of {self.task}, variant {self.variant}, pixels lossless.",
+                )
+            )  # fmt: skip
+        self.staging.clear()
+        return written
+
+    def close(self) -> None:
+        self.env.close()
+
+    def _begin(self, seed: int) -> None:
+        self.seed = seed
+        observation, info = self.env.reset(seed=seed)
+        self.initial_poses = {name: list(pose) for name, pose in self.env.initial_poses.items()}
+        self.mapper.reset()
+        self.frames: list[dict[str, np.ndarray]] = [observation]
+        self.actions: list[np.ndarray] = []
+        self.commands: list[list[float]] = []
+        self.rewards: list[float] = []
+        self.terminations: list[bool] = []
+        self.truncations: list[bool] = []
+        self.successes: list[bool] = [bool(info["success"])]
+        self.state, self.pause_reason = READY, ""
