@@ -79,6 +79,42 @@ class Episode:
         return bool(self.successes[-1]) and float(self.rewards.sum()) > 0.0
 
 
+class EpisodeSteps:
+    """An episode's steps as they happen (the reset first), turned into an `Episode` at the end."""
+
+    def __init__(self, observation: dict[str, np.ndarray], info: Mapping[str, Any]):
+        self.frames, self.actions, self.rewards = [observation], [], []
+        self.terminations: list[bool] = []
+        self.truncations: list[bool] = []
+        self.successes = [bool(info["success"])]
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def add(self, action: np.ndarray, step: tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]) -> None:
+        """One `env.step(action)` and what it returned."""
+        observation, reward, terminated, truncated, info = step
+        self.frames.append(observation)
+        self.actions.append(action)
+        self.rewards.append(reward)
+        self.terminations.append(terminated)
+        self.truncations.append(truncated)
+        self.successes.append(bool(info["success"]))
+
+    def episode(self, seed: int, initial_poses: dict[str, list[float]], commands: np.ndarray | None = None) -> Episode:
+        return Episode(
+            observations={key: np.stack([frame[key] for frame in self.frames]) for key in self.frames[0]},
+            actions=np.asarray(self.actions, dtype=np.float32),
+            rewards=np.asarray(self.rewards, dtype=np.float32),
+            terminations=np.asarray(self.terminations, dtype=bool),
+            truncations=np.asarray(self.truncations, dtype=bool),
+            successes=np.asarray(self.successes, dtype=bool),
+            seed=int(seed),
+            initial_poses=initial_poses,
+            commands=commands,
+        )
+
+
 @dataclasses.dataclass
 class Recording:
     """The successful episodes of a `record` call and how many seeds it took to get them."""
@@ -109,30 +145,16 @@ def record_episode(task: str, seed: int, variant: Mapping[str, Any] | None = Non
         observation, info = env.reset(seed=seed)
         initial_poses = {name: list(pose) for name, pose in env.unwrapped.initial_poses.items()}
         expert = scripted_expert(env, seed=seed)
-        frames, actions, rewards, terminations, truncations = [observation], [], [], [], []
-        successes = [bool(info["success"])]
+        steps = EpisodeSteps(observation, info)
         terminated = truncated = False
         while not (terminated or truncated):
             action = expert(observation)
-            observation, reward, terminated, truncated, info = env.step(action)
-            frames.append(observation)
-            actions.append(action)
-            rewards.append(reward)
-            terminations.append(terminated)
-            truncations.append(truncated)
-            successes.append(bool(info["success"]))
+            step = env.step(action)
+            steps.add(action, step)
+            observation, _, terminated, truncated, _ = step
     except Exception as error:
         raise DemoError(f"{task} episode with seed {seed}: {type(error).__name__}: {error}") from error
-    return Episode(
-        observations={key: np.stack([frame[key] for frame in frames]) for key in frames[0]},
-        actions=np.asarray(actions, dtype=np.float32),
-        rewards=np.asarray(rewards, dtype=np.float32),
-        terminations=np.asarray(terminations, dtype=bool),
-        truncations=np.asarray(truncations, dtype=bool),
-        successes=np.asarray(successes, dtype=bool),
-        seed=int(seed),
-        initial_poses=initial_poses,
-    )
+    return steps.episode(seed, initial_poses)
 
 
 def _record_in_worker(job: tuple[str, int, dict[str, Any]]) -> Episode:

@@ -107,5 +107,4 @@ class CommandMapper:
         hold = ORIENTATION_GAIN * rotation_error(down_rotation(self.yaw), tcp_mat)
         linear = JACO_LINEAR_SPEED * np.array([command.x, command.y, command.z])
         twist = np.concatenate([linear, np.clip(hold, -1.5, 1.5)])
-        action = env.workspace.cartesian_action(env.model, env.data, twist, command.grip)
-        return np.clip(action, -1.0, 1.0).astype(np.float32)
+        return env.workspace.cartesian_action(env.model, env.data, twist, command.grip)  # float32, in [-1, 1]

@@ -151,10 +151,10 @@ class TeleopSession:
             "split": self.split.name,
             "dataset": self.split.dataset_id,
             "seed": self.seed,
-            "step": len(self.actions),
+            "step": len(self.steps),
             "episode_length": self.env.episode_length,
-            "success": bool(self.successes[-1]) if self.successes else False,
-            "return": float(sum(self.rewards)),
+            "success": self.steps.successes[-1],
+            "return": float(sum(self.steps.rewards)),
             "kept": {s.name: len(self.kept[s.name]) for s in self.wanted},
             "wanted": {s.name: s.wanted for s in self.wanted},
             "discarded": self.discarded,
@@ -165,7 +165,8 @@ class TeleopSession:
         """The operator's view: the cameras side by side at `view_size`, or the observation frames themselves."""
         if self.view_size:
             return self.env.render()
-        return np.concatenate([self.frames[-1][f"{CAMERA_PREFIX}{c}"] for c in self.env.workspace.cameras], axis=1)
+        frame = self.steps.frames[-1]
+        return np.concatenate([frame[f"{CAMERA_PREFIX}{c}"] for c in self.env.workspace.cameras], axis=1)
 
     # ---- what the operator does ---------------------------------------------------------------------------
     def step(self, command: Command) -> None:
@@ -174,15 +175,10 @@ class TeleopSession:
             return
         self.state = RUNNING
         action = self.mapper(command)
-        observation, reward, terminated, truncated, info = self.env.step(action)
-        self.frames.append(observation)
-        self.actions.append(action)
+        step = self.env.step(action)
+        self.steps.add(action, step)
         self.commands.append(command.as_list())
-        self.rewards.append(reward)
-        self.terminations.append(terminated)
-        self.truncations.append(truncated)
-        self.successes.append(bool(info["success"]))
-        if terminated or truncated:
+        if step[2] or step[3]:  # terminated or truncated
             self.state = ENDED
 
     def pause(self, reason: str = "paused") -> None:
@@ -191,7 +187,7 @@ class TeleopSession:
 
     def resume(self) -> None:
         if self.state == PAUSED:
-            self.state, self.pause_reason = (RUNNING if self.actions else READY), ""
+            self.state, self.pause_reason = (RUNNING if len(self.steps) else READY), ""
 
     def restart(self) -> None:
         """The episode again from its first frame (the same seed, so the same initial state)."""
@@ -219,17 +215,8 @@ class TeleopSession:
         return True
 
     def episode(self) -> demos.Episode:
-        return demos.Episode(
-            observations={key: np.stack([frame[key] for frame in self.frames]) for key in self.frames[0]},
-            actions=np.asarray(self.actions, dtype=np.float32),
-            rewards=np.asarray(self.rewards, dtype=np.float32),
-            terminations=np.asarray(self.terminations, dtype=bool),
-            truncations=np.asarray(self.truncations, dtype=bool),
-            successes=np.asarray(self.successes, dtype=bool),
-            seed=self.seed,
-            initial_poses=self.initial_poses,
-            commands=np.asarray(self.commands, dtype=np.float32).reshape(-1, 5),
-        )
+        commands = np.asarray(self.commands, dtype=np.float32).reshape(-1, 5)
+        return self.steps.episode(self.seed, self.initial_poses, commands)
 
     def write(self, force: bool = False, latency: Mapping[str, float] | None = None) -> list[Path]:
         """Write every split's Minari dataset (once all are complete) and remove the staging."""
@@ -262,11 +249,6 @@ class TeleopSession:
         observation, info = self.env.reset(seed=seed)
         self.initial_poses = {name: list(pose) for name, pose in self.env.initial_poses.items()}
         self.mapper.reset()
-        self.frames: list[dict[str, np.ndarray]] = [observation]
-        self.actions: list[np.ndarray] = []
+        self.steps = demos.EpisodeSteps(observation, info)
         self.commands: list[list[float]] = []
-        self.rewards: list[float] = []
-        self.terminations: list[bool] = []
-        self.truncations: list[bool] = []
-        self.successes: list[bool] = [bool(info["success"])]
         self.state, self.pause_reason = READY, ""
