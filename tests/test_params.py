@@ -67,7 +67,7 @@ def test_readers_in_other_processes_always_get_whole_bundles():
 
 
 def test_a_learners_export_round_trips(tmp_path):
-    from tests.learner.test_learner import pixel_setup, small_config
+    from tests.learner.setups import pixel_setup, small_config
 
     learner, _ = pixel_setup(small_config("trail"))
     exported = learner.export_params()

@@ -15,10 +15,9 @@ from pathlib import Path
 
 import pytest
 
+from tests.backends.runs import CI, ROOT, launch, left_in_shm, shm_entries, wait_for
 from trail.learner.checkpoint import latest_checkpoint, list_checkpoints, newest_good_checkpoint, verify_checkpoint
 from trail.metrics import read_metrics, superseded_file
-
-from .test_local import CI, ROOT, _launch, _left_in_shm, _shm, _wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -45,10 +44,10 @@ def _staging(run: Path) -> list[Path]:
 
 
 def test_a_sigkilled_learner_resumes_and_no_step_is_counted_twice(tmp_path):
-    run, before = tmp_path / "run", _shm()
-    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
+    run, before = tmp_path / "run", shm_entries()
+    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
     try:
-        _wait_for(lambda: max(_learner_steps(run), default=0) >= 50, process, "learner step 50")  # past step 40
+        wait_for(lambda: max(_learner_steps(run), default=0) >= 50, process, "learner step 50")  # past step 40
         os.kill(_pids(run)["learner"], signal.SIGKILL)
         output, _ = process.communicate(timeout=120)
     finally:
@@ -71,7 +70,7 @@ def test_a_sigkilled_learner_resumes_and_no_step_is_counted_twice(tmp_path):
     redone = [row["learner_step"] for row in read_metrics(superseded_file(run / "metrics.jsonl"), "learner")]
     assert redone and min(redone) > restored and max(redone) == killed_at
     assert json.loads((run / "run.json").read_text())["resumes"] == 1
-    assert _left_in_shm(before) == set()
+    assert left_in_shm(before) == set()
 
 
 def test_a_role_that_fails_reaches_the_launcher_s_stderr_as_one_line(tmp_path):
@@ -90,19 +89,19 @@ def test_a_role_that_fails_reaches_the_launcher_s_stderr_as_one_line(tmp_path):
 
 
 def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(tmp_path):
-    run, before, chance = tmp_path / "run", _shm(), random.Random(21)
+    run, before, chance = tmp_path / "run", shm_entries(), random.Random(21)
     common = ["--set", "launch.checkpoint_period=10", "--set", "launch.max_learner_steps=100000"]
     kills, killed = 0, set()
     for attempt in range(4):
         args = ["--config", CI, "--run-dir", str(run)] if attempt == 0 else ["--resume", str(run)]
-        process = _launch(*args, *common)
+        process = launch(*args, *common)
 
         def writing() -> bool:  # this start's learner has a staging directory (the last kill's may still be there)
             learner = _pids(run).get("learner")
             return learner not in killed and any(p.name.endswith(f".tmp-{learner}") for p in _staging(run))
 
         try:
-            _wait_for(writing, process, "a checkpoint being written", timeout=300)
+            wait_for(writing, process, "a checkpoint being written", timeout=300)
             time.sleep(chance.uniform(0.0, 0.05))  # somewhere inside the write (learner.pt, replay.npz, manifest)
             learner = _pids(run)["learner"]
             os.kill(learner, signal.SIGKILL)
@@ -122,22 +121,22 @@ def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(t
     assert newest_good_checkpoint(run / "checkpoints") == latest_checkpoint(run / "checkpoints")
     steps = _learner_steps(run)
     assert steps == sorted(set(steps)) and steps[-1] == 200
-    assert _left_in_shm(before) == set()
+    assert left_in_shm(before) == set()
 
 
 def test_a_stopped_actor_is_reported_then_restarted_while_the_run_goes_on(tmp_path):
-    run, before = tmp_path / "run", _shm()
+    run, before = tmp_path / "run", shm_entries()
     # Above an actor's start on a loaded machine (its renderer and networks, a few seconds without a beat).
     stall = ["--set", "launch.stall_seconds=10", "--set", "launch.stall_restart_seconds=20"]
-    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000", *stall)
+    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000", *stall)
     try:
-        _wait_for(lambda: _learner_steps(run), process, "learner rows")
+        wait_for(lambda: _learner_steps(run), process, "learner rows")
         stopped = _pids(run)["actor-0"]
         os.kill(stopped, signal.SIGSTOP)
         started = lambda: json.loads((run / "run.json").read_text())["starts"].get("actor-0", 0)  # noqa: E731
-        _wait_for(lambda: started() == 2, process, "actor-0 started again", timeout=120)
+        wait_for(lambda: started() == 2, process, "actor-0 started again", timeout=120)
         steps_then = max(_learner_steps(run))
-        _wait_for(lambda: max(_learner_steps(run)) >= steps_then + 10, process, "learning after the restart")
+        wait_for(lambda: max(_learner_steps(run)) >= steps_then + 10, process, "learning after the restart")
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=120)
     finally:
@@ -147,7 +146,7 @@ def test_a_stopped_actor_is_reported_then_restarted_while_the_run_goes_on(tmp_pa
     assert "actor-0 silent for" in output and "killing it to start it again" in output
     assert "actor-1 has shown no sign of life" not in output  # the one still stepping is left alone
     assert _pids(run)["actor-0"] != stopped
-    assert _left_in_shm(before) == set()
+    assert left_in_shm(before) == set()
 
 
 def test_a_full_disk_stops_the_run_in_one_line_and_keeps_the_newest_good_checkpoint(tmp_path):
@@ -159,7 +158,7 @@ def test_a_full_disk_stops_the_run_in_one_line_and_keeps_the_newest_good_checkpo
                              text=True)  # fmt: skip
     if mounted.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
-    run, before = disk / "run", _shm()
+    run, before = disk / "run", shm_entries()
     try:
         process = subprocess.Popen(
             [sys.executable, "-m", "trail.cli.launch", "--config", CI, "--run-dir", str(run), "--set",
@@ -178,6 +177,6 @@ def test_a_full_disk_stops_the_run_in_one_line_and_keeps_the_newest_good_checkpo
         newest = latest_checkpoint(run / "checkpoints")
         assert newest is not None and newest_good_checkpoint(run / "checkpoints") == newest
         assert _staging(run) == []
-        assert _left_in_shm(before) == set()
+        assert left_in_shm(before) == set()
     finally:
         subprocess.run(["umount", "-l", str(disk)], check=False)

@@ -7,13 +7,13 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 import torch
 
+from tests.backends.runs import CI, launch, left_in_shm, shm_entries, wait_for
 from trail.cli.launch import main as launch_main
 from trail.config import load_config
 from trail.learner.checkpoint import list_checkpoints, load_checkpoint
@@ -22,37 +22,6 @@ from trail.metrics import read_metrics
 from trail.recording import RECORDING_FILE, entity_paths, rerun_executable
 from trail.rundir import RunDir
 from trail.tasks.factory import env_from_config
-
-ROOT = Path(__file__).resolve().parents[2]
-CI = str(ROOT / "configs" / "ci.yaml")
-
-
-def _launch(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "trail.cli.launch", *args],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-
-
-def _wait_for(condition, process: subprocess.Popen, what: str, timeout: float = 240.0) -> None:
-    """Progress-bounded wait: fails if the run exits first, or after a generous `timeout`."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert process.poll() is None, f"the run exited (code {process.returncode}) before {what}"
-        assert time.monotonic() < deadline, f"no {what} within {timeout:.0f} s"
-        time.sleep(0.2)
-
-
-def _shm() -> set[str]:
-    return set(os.listdir("/dev/shm"))
-
-
-def _left_in_shm(before: set[str], grace: float = 10.0) -> set[str]:
-    """Entries the run added to /dev/shm; after a hard exit the resource tracker unlinks semaphores shortly."""
-    deadline = time.monotonic() + grace
-    while _shm() - before and time.monotonic() < deadline:
-        time.sleep(0.2)
-    return _shm() - before
 
 
 def test_a_non_empty_run_dir_is_refused_and_left_alone(tmp_path, capsys):
@@ -73,12 +42,12 @@ def test_conflicting_resume_flags_are_usage_errors(tmp_path, capsys):
 
 
 def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp_path):
-    run, before = tmp_path / "run", _shm()
+    run, before = tmp_path / "run", shm_entries()
     metrics = run / "metrics.jsonl"
-    process = _launch("--config", CI, "--actors", "2", "--run-dir", str(run))
+    process = launch("--config", CI, "--actors", "2", "--run-dir", str(run))
     try:  # actor-0 has started its loop; its first row comes only after its first 200-step episode
         log = run / "logs" / "actor-0.log"
-        _wait_for(lambda: log.is_file() and "starting:" in log.read_text(), process, "actor-0 starting")
+        wait_for(lambda: log.is_file() and "starting:" in log.read_text(), process, "actor-0 starting")
         killed = json.loads((run / "processes.json").read_text())["actor-0"]
         os.kill(killed, signal.SIGKILL)
         output, _ = process.communicate(timeout=300)
@@ -126,9 +95,9 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
     assert policy and any(not torch.equal(start[k], end[k]) for k in policy)
 
     # Resume for more steps, Ctrl-C it once it has made progress: it stops cleanly with a final checkpoint.
-    process = _launch("--resume", str(run), "--set", "launch.max_learner_steps=1000")
+    process = launch("--resume", str(run), "--set", "launch.max_learner_steps=1000")
     try:
-        _wait_for(lambda: read_metrics(metrics, "learner")[-1]["learner_step"] >= 70, process, "steps after resume")
+        wait_for(lambda: read_metrics(metrics, "learner")[-1]["learner_step"] >= 70, process, "steps after resume")
         process.send_signal(signal.SIGINT)
         stopped = time.monotonic()
         output, _ = process.communicate(timeout=120)
@@ -146,27 +115,27 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
     # The resumed run rebuilt its recording (from the whole metrics history): still a valid, complete .rrd.
     verify = subprocess.run([rerun_executable(), "rrd", "verify", str(run / RECORDING_FILE)], capture_output=True)
     assert verify.returncode == 0 and "/constraint/agent" in entity_paths(run / RECORDING_FILE)
-    assert _left_in_shm(before) == set()  # replay and parameter segments, semaphores: all unlinked
+    assert left_in_shm(before) == set()  # replay and parameter segments, semaphores: all unlinked
 
 
 def test_a_dead_learner_stops_the_run_and_says_why(tmp_path):
-    run, before = tmp_path / "run", _shm()
-    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
+    run, before = tmp_path / "run", shm_entries()
+    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
     try:
-        _wait_for(lambda: read_metrics(run / "metrics.jsonl", "learner"), process, "learner rows")
+        wait_for(lambda: read_metrics(run / "metrics.jsonl", "learner"), process, "learner rows")
         os.kill(json.loads((run / "processes.json").read_text())["learner"], signal.SIGKILL)
         output, _ = process.communicate(timeout=120)
     finally:
         process.kill()
     assert process.returncode == 1 and f"trail-launch: error: the learner was killed by SIGKILL (see {run}" in output
-    assert _left_in_shm(before) == set()
+    assert left_in_shm(before) == set()
 
 
 def test_a_second_ctrl_c_exits_at_once_and_still_unlinks_shared_memory(tmp_path):
-    run, before = tmp_path / "run", _shm()
-    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
+    run, before = tmp_path / "run", shm_entries()
+    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
     try:
-        _wait_for(lambda: read_metrics(run / "metrics.jsonl", "actor"), process, "actor rows")
+        wait_for(lambda: read_metrics(run / "metrics.jsonl", "actor"), process, "actor rows")
         process.send_signal(signal.SIGINT)
         time.sleep(0.5)
         process.send_signal(signal.SIGINT)
@@ -177,14 +146,14 @@ def test_a_second_ctrl_c_exits_at_once_and_still_unlinks_shared_memory(tmp_path)
     pids = json.loads((run / "processes.json").read_text()).values()
     time.sleep(0.5)
     assert not [pid for pid in pids if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]
-    assert _left_in_shm(before) == set()
+    assert left_in_shm(before) == set()
 
 
 def test_a_sigkilled_launcher_takes_every_role_with_it_and_locks_its_run_while_it_lives(tmp_path, capsys):
-    run, before = tmp_path / "run", _shm()
-    process = _launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
+    run, before = tmp_path / "run", shm_entries()
+    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
     try:
-        _wait_for(lambda: read_metrics(run / "metrics.jsonl", "actor"), process, "actor rows")
+        wait_for(lambda: read_metrics(run / "metrics.jsonl", "actor"), process, "actor rows")
         config = (run / "config.yaml").read_bytes()
         for flags in (["--resume", str(run), "--set", "learner.batch_size=8"], ["--config", CI, "--force"]):
             assert launch_main([*flags, "--run-dir", str(run)] if "--force" in flags else flags) == 2
@@ -202,7 +171,7 @@ def test_a_sigkilled_launcher_takes_every_role_with_it_and_locks_its_run_while_i
         assert alive() == [], "roles outlived their launcher by 10 s"
     finally:
         process.kill()
-    assert _left_in_shm(before) == set()
+    assert left_in_shm(before) == set()
     RunDir(run).lock().release()  # the kernel dropped the dead launcher's lock
 
 
@@ -217,7 +186,7 @@ def _state(pid: int) -> str:
 def test_ci_run_on_sawyer_lift_learns_from_both_cameras(tmp_path):
     """The Sawyer workspace in the same loop: its demos recorded, both actors' data in, parameters out."""
     run = tmp_path / "run"
-    process = _launch("--config", CI, "--actors", "2", "--run-dir", str(run), "--set", "env.task=sawyer/lift")
+    process = launch("--config", CI, "--actors", "2", "--run-dir", str(run), "--set", "env.task=sawyer/lift")
     output, _ = process.communicate(timeout=300)
     assert process.returncode == 0, output
     assert "reached launch.max_learner_steps = 60" in output

@@ -11,41 +11,24 @@ import time
 import psutil
 import pytest
 
-from tests.backends.test_local import CI, _launch, _left_in_shm, _shm, _wait_for
+from tests.backends.runs import CI, LOOPBACK, launch, left_in_shm, listening, shm_entries, wait_for
+from tests.extras import reason
 from trail.learner.checkpoint import list_checkpoints, load_checkpoint
 from trail.metrics import read_metrics
 
-pytest.importorskip("ray", reason="the Ray backend needs `pip install -e .[ray]`")
-LOOPBACK = {"127.0.0.1", "::1", "::ffff:127.0.0.1"}
-
-
-def _listening(root: int) -> set[tuple[str, int, str]]:
-    """(address, port, process name) of every listening socket of `root` and its descendants."""
-    try:
-        tree = {root} | {p.pid for p in psutil.Process(root).children(recursive=True)}
-    except psutil.NoSuchProcess:
-        return set()
-    found = set()
-    for connection in psutil.net_connections(kind="inet"):
-        if connection.status == psutil.CONN_LISTEN and connection.pid in tree:
-            try:
-                name = psutil.Process(connection.pid).name()
-            except psutil.NoSuchProcess:
-                continue
-            found.add((connection.laddr.ip, connection.laddr.port, name))
-    return found
+pytest.importorskip("ray", reason=reason("ray"))
 
 
 @pytest.mark.slow  # about 80 s: .ci/run runs it after the fast suite
 def test_ray_run_replaces_a_killed_worker_binds_loopback_checkpoints_and_resumes(tmp_path):
-    run, before = tmp_path / "run", _shm()
+    run, before = tmp_path / "run", shm_entries()
     metrics = run / "metrics.jsonl"
     # 150 steps: room for a replacement worker to start (a new process imports torch, MuJoCo, builds its env).
-    process = _launch("--backend", "ray", "--config", CI, "--actors", "2", "--run-dir", str(run),
+    process = launch("--backend", "ray", "--config", CI, "--actors", "2", "--run-dir", str(run),
                       "--set", "launch.max_learner_steps=150")  # fmt: skip
     try:
-        _wait_for(lambda: any(r["actor_id"] == 0 for r in read_metrics(metrics, "actor")), process, "actor-0 rows")
-        sockets = _listening(process.pid)
+        wait_for(lambda: any(r["actor_id"] == 0 for r in read_metrics(metrics, "actor")), process, "actor-0 rows")
+        sockets = listening(process.pid)
         killed_at = time.time()
         killed = json.loads((run / "processes.json").read_text())["actor-0"]
         os.kill(killed, signal.SIGKILL)  # the worker process dies as on a lost node; Ray restarts it
@@ -73,7 +56,7 @@ def test_ray_run_replaces_a_killed_worker_binds_loopback_checkpoints_and_resumes
     assert [p.name for p in list_checkpoints(run / "checkpoints")] == [f"step-{s:09d}" for s in (120, 140, 150)]
     assert load_checkpoint(run)["learner"]["steps"] == 150
 
-    process = _launch("--resume", str(run), "--backend", "ray", "--set", "launch.max_learner_steps=170")
+    process = launch("--resume", str(run), "--backend", "ray", "--set", "launch.max_learner_steps=170")
     try:
         output, _ = process.communicate(timeout=300)
     finally:
@@ -82,7 +65,7 @@ def test_ray_run_replaces_a_killed_worker_binds_loopback_checkpoints_and_resumes
     resumed = read_metrics(metrics, "learner")[len(learner) :]
     assert resumed[0]["learner_step"] == 155 and resumed[-1]["learner_step"] == 170
     assert int(list_checkpoints(run / "checkpoints")[-1].name.removeprefix("step-")) == 170
-    assert _left_in_shm(before) == set()  # replay segments and their lock files: all removed
+    assert left_in_shm(before) == set()  # replay segments and their lock files: all removed
     assert not [p for p in psutil.process_iter(["name"]) if p.info["name"] in ("gcs_server", "raylet")]
 
 

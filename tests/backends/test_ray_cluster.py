@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
+from tests.extras import reason
+from tests.replay.tables import ACTIONS, SPACE, episode
 from trail.config import load_config
 from trail.replay.client import episode_chunks
 
-from ..replay.test_sampler import ACTIONS, SPACE, episode
-
-ray = pytest.importorskip("ray", reason="the Ray backend needs `pip install -e .[ray]`")
+ray = pytest.importorskip("ray", reason=reason("ray"))
 from trail.backends.ray_cluster import (  # noqa: E402
     Flags,
     ParameterServer,

@@ -17,11 +17,11 @@ from pathlib import Path
 import psutil
 import pytest
 
-from tests.backends.test_local import CI, ROOT, _left_in_shm, _shm, _wait_for
-from tests.backends.test_ray import LOOPBACK, _listening
+from tests.backends.runs import CI, LOOPBACK, ROOT, left_in_shm, listening, shm_entries, wait_for
+from tests.extras import reason
 from trail.metrics import read_metrics
 
-pytest.importorskip("ray", reason="the Ray backend needs `pip install -e .[ray]`")
+pytest.importorskip("ray", reason=reason("ray"))
 pytestmark = pytest.mark.slow
 HELPER = Path(__file__).with_name("two_node_cluster.py")
 
@@ -36,7 +36,7 @@ def _under(pid: int, root: int) -> bool:
 def test_actors_on_a_second_node_come_back_on_the_first_when_its_raylet_is_killed(tmp_path):
     env = {**os.environ, "RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(16),
            "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # fmt: skip
-    run, before = tmp_path / "run", _shm()
+    run, before = tmp_path / "run", shm_entries()
     # The learner's 3 CPUs fit only the head, which also has room for both actors (0.5 each) once the worker
     # node is gone.
     cluster = subprocess.Popen([sys.executable, str(HELPER), "6", "2"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
@@ -56,11 +56,11 @@ def test_actors_on_a_second_node_come_back_on_the_first_when_its_raylet_is_kille
         )  # fmt: skip
         try:
             stepping = lambda: {r["actor_id"] for r in read_metrics(run / "metrics.jsonl", "actor") if r["actor_steps"]}  # noqa: E731
-            _wait_for(lambda: stepping() == {0, 1}, process, "both actors stepping", timeout=300)
+            wait_for(lambda: stepping() == {0, 1}, process, "both actors stepping", timeout=300)
             pids = json.loads((run / "processes.json").read_text())
             assert _under(pids["actor-0"], info["worker_raylet"]) and _under(pids["actor-1"], info["worker_raylet"])
             assert not _under(pids["learner"], info["worker_raylet"])
-            sockets = _listening(cluster.pid)
+            sockets = listening(cluster.pid)
             assert "raylet" in {name for _, _, name in sockets}
             assert {ip for ip, _, _ in sockets} <= LOOPBACK, sorted(sockets)
             killed_at = time.time()
@@ -80,4 +80,4 @@ def test_actors_on_a_second_node_come_back_on_the_first_when_its_raylet_is_kille
     finally:
         cluster.stdin.close()
         cluster.wait(120)
-    assert _left_in_shm(before) == set()
+    assert left_in_shm(before) == set()

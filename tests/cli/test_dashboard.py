@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from tests.extras import reason
 from trail.cli.dashboard import main, run_names, viewer_command, web_url
 from trail.recording import RECORDING_FILE, RunRecorder
 from trail.synthetic import synthetic_run
@@ -87,7 +88,7 @@ def screenshot_dashboard(run: Path, out: Path, width: int = 1600, height: int = 
 
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
-        pytest.skip("no chromium (apt-get install chromium)")
+        pytest.skip(reason("chromium"))
     port, grpc_port, devtools = _free_port(), _free_port(), _free_port()
     command = [sys.executable, "-m", "trail.cli.dashboard", str(run), "--web", "--port", str(port),
                "--grpc-port", str(grpc_port)]  # fmt: skip

@@ -20,6 +20,7 @@ import minari
 import numpy as np
 import pytest
 
+from tests.extras import reason
 from trail.tasks import demos, make
 from trail.teleop.commands import KEYS, Command, CommandMapper
 
@@ -44,7 +45,7 @@ Browser = bench.Browser
 def chromium() -> str:
     path = Browser.find()
     if path is None:
-        pytest.skip("no chromium (apt-get install chromium)")
+        pytest.skip(reason("chromium"))
     return path
 
 

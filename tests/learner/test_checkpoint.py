@@ -12,6 +12,7 @@ import time
 import pytest
 import torch
 
+from tests.learner.setups import small_config
 from trail.learner.checkpoint import (
     MANIFEST_FILE,
     CheckpointError,
@@ -26,8 +27,6 @@ from trail.learner.checkpoint import (
 )
 from trail.learner.learner import Learner
 from trail.synthetic import SyntheticPixels, pixel_spaces
-
-from ..learner.test_learner import small_config
 
 
 def _setup(method: str):

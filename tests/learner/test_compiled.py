@@ -6,7 +6,7 @@ import pytest
 import torch
 import torch._dynamo
 
-from tests.learner.test_learner import pixel_setup, small_config
+from tests.learner.setups import pixel_setup, small_config
 from trail.device import autocast, precision_dtype
 
 

@@ -9,41 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from tests.learner.setups import pixel_setup, small_config
 from trail.batch import Batch
-from trail.config import Config, constraint_set_size, demo_rows, validate_config
 from trail.learner import Learner
 from trail.learner.diagnostics import spurious_feature_run
 from trail.losses import imitation_reward
 from trail.synthetic import SyntheticPixels, pixel_spaces
-
-
-def small_config(method: str = "gail", **sections: dict) -> Config:
-    data = {
-        "env": {"image_size": 24},
-        "learner": {
-            "method": method,
-            "device": "cpu",
-            "batch_size": 32,
-            "learning_rate": 1e-3,
-            "encoder_channels": [8, 16, 16],
-            "policy_hidden_sizes": [64, 64],
-            "critic_hidden_sizes": [64, 64],
-            "v_min": -10.0,
-            "v_max": 10.0,
-        },
-        "discriminator": {"encoder_channels": [8, 16, 16], "input_size": 24, "learning_rate": 1e-3},
-        "replay": {"constraint_batch_size": 8},
-    }
-    for section, values in sections.items():
-        data.setdefault(section, {}).update(values)
-    return validate_config(data)
-
-
-def pixel_setup(config: Config) -> tuple[Learner, SyntheticPixels]:
-    space, action = pixel_spaces(config.env.image_size)
-    learner = Learner(config, space, action)
-    constraint = constraint_set_size(config)
-    return learner, SyntheticPixels(space, action, config.learner.batch_size, demo_rows(config), constraint, seed=3)
 
 
 @pytest.mark.parametrize("method", ["gail", "trail"])

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+from tests.replay.tables import episode, make_replay
 from trail.replay import ReplayCheckpointError, episode_chunks, load_replay, save_replay
-
-from .test_sampler import episode, make_replay
 
 DEMOS = ((6, 7), (8, 8))
 
