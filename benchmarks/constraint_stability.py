@@ -31,7 +31,8 @@ _TRAIL_VARIANTS: dict[str, dict] = {
     "trail reversed, score_gap rule + logit_penalty 1e-3 (default)": _DEFAULT,
 }
 VARIANTS: dict[str, dict] = {
-    "gail": {"learner": {"method": "gail"}, "discriminator": {"logit_bound": None, "logit_penalty": 0.0}},
+    # GAIL as the experiments run it (configs/gail.yaml): the same discriminator defaults as every method.
+    "gail": {"learner": {"method": "gail"}},
     **{name: {"discriminator": {**_LITERAL, **change}} for name, change in _TRAIL_VARIANTS.items()},
 }
 

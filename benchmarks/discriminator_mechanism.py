@@ -237,7 +237,7 @@ def train_arm(mode: str, arm: str, seed: int, data: SeedData, overrides: dict[st
     rounds = len(data.agent)
     tail_start = (rounds * updates * 3) // 4
     active, gaps, kept = [], [], []
-    worst = 0.0  # the largest |logit| on any training row
+    worst = tail_worst = 0.0  # the largest |logit| on any training row, in all and over the last quarter
     step = 0
     for episode in data.agent:
         length = EPISODE_LENGTH + 1
@@ -266,12 +266,15 @@ def train_arm(mode: str, arm: str, seed: int, data: SeedData, overrides: dict[st
                 discriminator.encoder.fit_features(joined)
             metrics = discriminator_step(discriminator, optimizer, config.discriminator, sets, generator)
             worst = max(worst, float(metrics["logit_abs_max"]))
+            if step >= tail_start:
+                tail_worst = max(tail_worst, float(metrics["logit_abs_max"]))
             if step >= tail_start and source is not None:
                 active.append(float(metrics["constraint_active"]))
                 gaps.append(float(metrics["constraint_logit_gap"]))
             step += 1
     return {**probe(discriminator, data), "logit_gap": _mean(gaps), "active_share": _mean(active),
-            "episode_steps": float(np.mean(kept[-rounds // 4 :])), "logit_abs_max": worst}  # fmt: skip
+            "episode_steps": float(np.mean(kept[-rounds // 4 :])), "logit_abs_max": worst,
+            "logit_abs_max_tail": tail_worst}  # fmt: skip
 
 
 def _mean(values: list[float]) -> float | None:
@@ -334,7 +337,7 @@ def summarise(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
     """Means over seeds of the four reported figures, plus every seed's entry."""
     summary: dict[str, Any] = {}
     for key in ("ratio", "rank_correlation", "logit_gap", "active_share", "recorded", "agent_body",
-                "approach_rank_correlation", "episode_steps", "logit_abs_max"):  # fmt: skip
+                "approach_rank_correlation", "episode_steps", "logit_abs_max", "logit_abs_max_tail"):  # fmt: skip
         values = [s[key] for s in per_seed if s[key] is not None]
         summary[key] = float(np.mean(values)) if values else None
     return {**summary, "seeds": per_seed}

@@ -1,5 +1,6 @@
-# TRAIL (paper section 4): constraining sets from the first K = 10 frames of expert and agent episodes,
-# and actor early stopping by the discriminator's score.
+# TRAIL (paper section 4): constraining sets from the first K frames of expert and agent episodes, K = 5% of
+# the episode (replay.constraint_frames unset: 10 of the paper's 200 steps, 2 of a 50-step episode), and actor
+# early stopping by the discriminator's score.
 #
 # The constraint as applied (discriminator.* defaults, trail/config.py): the paper's reversed cross-entropy on
 # the constraining sets, on while the expert set's mean D(s) is >= the agent set's (constraint_rule:
@@ -19,6 +20,5 @@ learner:
   method: trail
 replay:
   constraint_source: early
-  constraint_frames: 10
 actor:
   early_stopping: adaptive

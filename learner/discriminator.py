@@ -61,7 +61,7 @@ def discriminator_step(
     else:
         loss, metrics = losses.gail_discriminator_loss(*logits)
     if config.logit_penalty > 0:
-        penalty = torch.cat(logits).pow(2).mean()
+        penalty = losses.logit_penalty(list(logits), main_rows=sizes[0] + sizes[1])
         loss = loss + config.logit_penalty * penalty
         metrics["logit_penalty"] = penalty.detach()
     if penalised:

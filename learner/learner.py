@@ -16,7 +16,7 @@ from torch import Tensor
 
 from trail import losses
 from trail.batch import Batch, flatten_steps, take
-from trail.config import Config, uses_discriminator
+from trail.config import Config, reward_range, uses_discriminator
 from trail.device import autocast, precision_dtype, resolve_device
 from trail.learner.discriminator import discriminator_step
 from trail.media import CONSTRAINT_SETS
@@ -71,6 +71,7 @@ class Learner:
             self.discriminator = discriminator_from_config(config, observation_space).to(self.device)
             self.discriminator_optimizer = torch.optim.Adam(self.discriminator.parameters(), dcfg.learning_rate)
         self.generator = torch.Generator(self.device).manual_seed(cfg.seed)
+        self.reward_range = reward_range(config) if cfg.reward_clip == "support" else None
         self.precision = precision_dtype(cfg.precision, self.device)
         self.compiled = cfg.compile and self._compile()
         self.steps = 0
@@ -124,8 +125,8 @@ class Learner:
         if self.method == "bc":
             metrics |= self._update_bc(batch)
         else:
-            rewards = self._rewards(batch)
-            metrics |= {"reward_mean": rewards.mean(), "reward_max": rewards.max()}
+            rewards, reward_metrics = self._rewards(batch)
+            metrics |= reward_metrics
             with self.autocast():
                 features = self.networks.encoder(batch.observation)
             weight = batch.weight
@@ -187,19 +188,30 @@ class Learner:
             arrays[f"{side}_scores"] = torch.sigmoid(self.discriminator(head)).float().cpu().numpy()
         return arrays
 
-    def _rewards(self, batch: Batch) -> Tensor:
-        """The n-step reward sum_k gamma^k r_{t+k} [B] for the method's reward source."""
+    def _rewards(self, batch: Batch) -> tuple[Tensor, dict[str, Tensor]]:
+        """The n-step reward sum_k gamma^k r_{t+k} [B] for the method's reward source, and its metrics.
+
+        With `learner.reward_clip: support` every method's per-step reward is clipped into
+        [v_min, v_max] * (1 - discount), the range whose discounted sums the critic's support holds."""
         if self.method == "d4pgfd":
-            return (batch.reward_discount * batch.env_reward).sum(1)
-        if self.method == "oracle":
-            return batch.is_demo.float() * batch.reward_discount.sum(1)
-        assert self.discriminator is not None
-        frames = batch.reward_observation
-        with torch.no_grad():
-            with self.autocast():
-                logits = self.discriminator(batch.next_observation if frames is None else flatten_steps(frames))
-            per_step = losses.imitation_reward(logits.float()).view(batch.size, -1)
-        return (batch.reward_discount * per_step).sum(1)
+            per_step = batch.env_reward
+        elif self.method == "oracle":
+            per_step = batch.is_demo.float()[:, None].expand_as(batch.reward_discount)
+        else:
+            assert self.discriminator is not None
+            frames = batch.reward_observation
+            with torch.no_grad():
+                with self.autocast():
+                    logits = self.discriminator(batch.next_observation if frames is None else flatten_steps(frames))
+                per_step = losses.imitation_reward(logits.float()).view(batch.size, -1)
+        inside = batch.reward_discount > 0  # steps within the episode
+        metrics = {"reward_step_max": per_step.where(inside, 0.0).max()}
+        if self.reward_range is not None:
+            low, high = self.reward_range
+            metrics["reward_clipped"] = ((per_step < low) | (per_step > high))[inside].float().mean()
+            per_step = per_step.clamp(low, high)
+        rewards = (batch.reward_discount * per_step).sum(1)
+        return rewards, metrics | {"reward_mean": rewards.mean(), "reward_max": rewards.max()}
 
     def _update_critic(
         self, batch: Batch, features: Tensor, rewards: Tensor, weight: Tensor
@@ -214,11 +226,12 @@ class Learner:
             logits = critic(features, batch.action)
         logits = logits.float()  # the categorical projection and cross-entropy in float32
         loss, per_example = losses.d4pg_critic_loss(logits, next_probs, rewards, batch.discount, critic.atoms, weight)
+        clipped = losses.clipped_target_share(next_probs, rewards, batch.discount, critic.atoms)
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_optimizer.step()
         q = critic.expected_value(logits.detach())
-        return {"critic_loss": loss.detach(), "q_mean": q.mean()}, per_example
+        return {"critic_loss": loss.detach(), "q_mean": q.mean(), "critic_target_clipped": clipped}, per_example
 
     def _update_policy(self, features: Tensor) -> dict[str, Tensor]:
         critic = self.networks.critic

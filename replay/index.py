@@ -34,7 +34,8 @@ class Chain:
 
 class TableIndex:
     """Priorities (`alpha` applied) over the ready transitions of `storage`, plus its early-frame set and,
-    with `uniform`, weight 1 on every ready transition (for rows drawn without priority)."""
+    with `uniform`, weight 1 on every committed frame (for D's rows, drawn without priority: an episode's final
+    frame, where actor early stopping cut it, included, though it starts no transition)."""
 
     def __init__(self, storage: EpisodeStorage, n_step: int, early_frames: int, alpha: float, uniform: bool = False):
         capacity = storage.capacity
@@ -114,6 +115,8 @@ class TableIndex:
             self._open[episode] = (int(slots[-1]), start + frames - 1)
         early = slots[arrays["step"][slots] < self.early_frames]
         self.early.update(early, 1.0)
+        if self.uniform is not None:
+            self.uniform.update(slots, 1.0)
         waiting = self._pending.pop(episode, np.empty(0, np.int64))
         # A waiting slot may have been overwritten since (by another episode, or by this one's later frames):
         # only still-live, not-yet-ready slots of this episode wait on, each once, or `_size` would drift.
@@ -126,8 +129,6 @@ class TableIndex:
         self.record[newly, BOOTSTRAP] = self._bootstrap_codes(newly)
         self._size += len(newly)
         self.priorities.update(newly, self.max_priority)
-        if self.uniform is not None:
-            self.uniform.update(newly, 1.0)
         if (~complete).any():
             self._pending[episode] = candidates[~complete]
 
@@ -166,7 +167,7 @@ class TableIndex:
         return self.early.sample(count, generator)
 
     def sample_uniform(self, count: int, generator: np.random.Generator) -> np.ndarray:
-        """`count` ready slots drawn uniformly (needs an index built with `uniform`)."""
+        """`count` committed frames' slots drawn uniformly (needs an index built with `uniform`)."""
         if self.uniform is None:
             raise ValueError("this TableIndex keeps no uniform tree: build it with uniform=True")
         return self.uniform.sample(count, generator)
@@ -249,8 +250,8 @@ class TableIndex:
         self.commits_seen, self.alive_from = (int(x) for x in state["scalars"])
         self.priorities.load_state(state["priorities"])
         self.early.load_state(state["early"])
-        if self.uniform is not None:  # derived from `ready`, so checkpoints need not hold it
-            self.uniform.load_state(self.ready.astype(np.float64))
+        if self.uniform is not None:  # every live frame: derived from `position`, so checkpoints need not hold it
+            self.uniform.load_state((self.position >= 0).astype(np.float64))
         self.max_priority = float(state["max_priority"])
         self._size, self._seen_counters = int(np.count_nonzero(self.ready)), None
         self._open = {int(e): (int(s), int(p)) for e, s, p in state["open"]}

@@ -33,6 +33,22 @@ def test_defaults_are_the_papers_numbers():
     assert config.learner.device == "auto"
 
 
+@pytest.mark.parametrize(
+    ("overrides", "frames"),
+    [([], 10), (["env.episode_length=50"], 2), (["env.episode_length=19"], 1), (["env.episode_length=400"], 20),
+     (["env.episode_length=50", "replay.constraint_frames=10"], 10),  # set: kept
+     (["env.episode_length=50", "replay.constraint_frames=null"], 2)],
+)  # fmt: skip
+def test_early_frames_are_five_percent_of_the_episode_unless_set(overrides, frames):
+    assert load_config(None, overrides).replay.constraint_frames == frames
+
+
+def test_trails_config_leaves_early_frames_to_the_episode_length():
+    config = load_config(ROOT / "configs" / "trail.yaml", ["env.episode_length=50"])
+    assert config.replay.constraint_source == "early" and config.replay.constraint_frames == 2
+    assert load_config(ROOT / "configs" / "trail.yaml").replay.constraint_frames == 10  # 200 steps, as the paper
+
+
 def test_file_then_overrides(tmp_path):
     path = tmp_path / "run.yaml"
     path.write_text("learner:\n  batch_size: 64\n  learning_rate: 3e-4\nenv:\n  task: jaco/stack\n")
@@ -76,6 +92,8 @@ def test_shipped_configs_validate(path):
         ("batch_size", ["batch_size", "section.key=value"]),
         ("replay.constraint_frames=200", ["replay.constraint_frames = 200", "env.episode_length = 200"]),
         ("learner.method=oracle learner.demos_in_rl=false", ["learner.demos_in_rl", "oracle"]),
+        ("learner.reward_clip=support learner.discount=1", ["learner.reward_clip", "learner.discount < 1"]),
+        ("learner.reward_clip=all", ["learner.reward_clip", "'none' or 'support'"]),
     ],
 )
 def test_bad_values_are_one_line_errors(override, names):

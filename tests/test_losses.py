@@ -284,15 +284,39 @@ def test_symmetric_constraint_pulls_both_sets_to_one_half_and_is_zero_there():
     assert term.item() == pytest.approx(0.0, abs=1e-7)
 
 
-def test_sum_reduction_weighs_every_set_by_its_size_as_eq3_does():
+def test_sum_reduction_is_eq3_n_expert_and_n_agent_terms_per_g():
     gen = torch.Generator().manual_seed(3)
     e, a, ce, ca = (torch.randn(n, generator=gen) for n in (2, 6, 4, 4))
     ce = ce.abs()  # accuracy >= 1/2: the constraint is on
     loss, _ = losses.trail_discriminator_loss(e, a, ce, ca, reduction="sum")
     sp = F.softplus
-    by_hand = (sp(-e).sum() + sp(a).sum() - sp(-ce).sum() - sp(ca).sum()) / 8
-    torch.testing.assert_close(loss, by_hand)
+    # G over N pairs sums N expert and N agent terms: N = 2 for the batch (2 expert rows), 4 for the sets; the
+    # loss divides by the batch's N. Expert and agent rows of one G weigh alike, whatever their counts.
+    g_batch = 2 * sp(-e).mean() + 2 * sp(a).mean()
+    g_sets = sp(-ce).sum() + sp(ca).sum()
+    torch.testing.assert_close(loss, (g_batch - g_sets) / 2)
+    assert losses.set_weights([2, 6, 4, 4], "sum") == [1.0, 1.0, 2.0, 2.0]
+    assert losses.set_weights([64, 192, 64, 64], "sum") == [1.0] * 4  # the default sizes: the same as mean
+    assert losses.set_weights([64, 192, 32, 32], "sum") == [1.0, 1.0, 0.5, 0.5]
     assert losses.set_weights([2, 6, 4, 4], "mean") == [1.0] * 4
+
+
+def test_logit_penalty_weighs_every_row_by_one_over_the_batchs_rows():
+    batch = [torch.tensor([1.0, -2.0]), torch.tensor([3.0, 0.0])]
+    sets = [torch.tensor([4.0]), torch.tensor([-1.0, 1.0])]
+    assert losses.logit_penalty(batch, main_rows=4).item() == pytest.approx((1 + 4 + 9) / 4)
+    # The constraining sets add their rows at the same per-row weight; the batch's part is unchanged.
+    assert losses.logit_penalty(batch + sets, main_rows=4).item() == pytest.approx((1 + 4 + 9 + 16 + 1 + 1) / 4)
+
+
+def test_clipped_target_share_is_the_next_state_mass_shifted_off_the_support():
+    atoms = torch.tensor([0.0, 5.0, 10.0])
+    probs = torch.tensor([[0.2, 0.3, 0.5], [0.2, 0.3, 0.5], [1.0, 0.0, 0.0]])
+    # Row 0: r 1 + 0.5 z = 1, 3.5, 6: inside. Row 1: 6, 8.5, 11: the top atom (0.5) clipped. Row 2: -1 (mass 1).
+    rewards, discounts = torch.tensor([1.0, 6.0, -1.0]), torch.tensor([0.5, 0.5, 0.5])
+    share = losses.clipped_target_share(probs, rewards, discounts, atoms)
+    assert share.item() == pytest.approx((0.0 + 0.5 + 1.0) / 3)
+    assert losses.clipped_target_share(probs, torch.tensor([0.0, 5.0, 0.0]), discounts, atoms).item() == 0.0
 
 
 def test_imitation_reward_is_minus_log_one_minus_d_and_finite():

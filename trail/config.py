@@ -86,10 +86,11 @@ class DiscriminatorConfig(_Section):
     # sets, which with both sets scored "agent" reads exactly 1/2 and never switches off; or the score gap,
     # mean D(expert set) >= mean D(agent set), which does.
     constraint_rule: Literal["accuracy", "score_gap"] = "score_gap"
-    # How the loss weighs its sets: each set's mean alike, or by size as Eq. 3's sums do.
+    # How the loss weighs its sets: each set's mean alike, or Eq. 3's sums over N expert-agent pairs per G
+    # (trail.losses.set_weights; the same as mean when the constraining sets are as large as the expert rows).
     set_reduction: Literal["mean", "sum"] = "mean"
-    # Weight of the penalty mean(logit^2) over all of D's rows (0 = off): keeps logits finite without the
-    # saturation a tanh bound brings.
+    # Weight of the penalty sum(logit^2) / (the batch's expert + agent rows) over every row D scores (0 = off):
+    # keeps logits finite without the saturation a tanh bound brings. Every row weighs the same in every method.
     logit_penalty: float = Field(default=1e-3, ge=0.0)
     # Soft bound b on the logit, b * tanh(logit / b) (null = unbounded); caps the reward at softplus(b).
     logit_bound: float | None = Field(default=None, gt=0.0)
@@ -113,6 +114,10 @@ class LearnerConfig(_Section):
     v_min: float = -50.0
     v_max: float = 150.0
     num_atoms: int = Field(default=21, ge=2)
+    # none: rewards as the method gives them; support: every method's per-step reward clipped into
+    # [v_min, v_max] * (1 - discount), so no discounted return leaves the critic's support (a discriminator's
+    # reward softplus(logit) has no upper bound; the learner logs critic_target_clipped, the share it clips).
+    reward_clip: Literal["none", "support"] = "none"
     target_update_period: int = Field(default=100, gt=0)
     encoder_channels: tuple[int, int, int] = (16, 32, 32)
     policy_hidden_sizes: tuple[int, ...] = (300, 200)
@@ -142,6 +147,8 @@ class LearnerConfig(_Section):
     def _support(self) -> LearnerConfig:
         if self.v_min >= self.v_max:
             raise ValueError(f"learner.v_min = {self.v_min}: expected v_min < v_max = {self.v_max}")
+        if self.reward_clip == "support" and self.discount >= 1.0:
+            raise ValueError("learner.reward_clip = support: expected learner.discount < 1 (at 1 no reward fits)")
         if self.method == "oracle" and not self.demos_in_rl:
             raise ValueError("learner.demos_in_rl = false: expected true for method oracle (its reward is on demos)")
         for key in ("encoder_channels", "policy_hidden_sizes", "critic_hidden_sizes"):
@@ -173,8 +180,9 @@ class ReplayConfig(_Section):
     # Random-policy episodes recorded into each random table (constraint_source: random).
     random_episodes: int = Field(default=10, gt=0)
     n_step: int = Field(default=1, gt=0)
-    # Constraining sets: the first K frames of every episode (paper: K = 10; Figure 16 compares 1 to 50), or
-    # frames of a random policy.
+    # Constraining sets: the first K frames of every episode, or frames of a random policy. Unset (or null) in
+    # a config: 5% of env.episode_length (early_frames_for), the paper's proportion (K = 10 of 200; its
+    # Figure 16 finds 1 to 20 of 200 work), so 50-step episodes get K = 2.
     constraint_frames: int = Field(default=10, ge=1, le=1000)
     constraint_source: Literal["early", "random"] = "early"
     # Size of each constraining set drawn per learner batch (0: none, for methods without TRAIL sets).
@@ -300,6 +308,20 @@ class Config(_Section):
     launch: LaunchConfig = Field(default_factory=LaunchConfig)
     rerun: RerunConfig = Field(default_factory=RerunConfig)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _early_frames(cls, data: Any) -> Any:
+        """An unset replay.constraint_frames follows env.episode_length (early_frames_for)."""
+        if not isinstance(data, dict):
+            return data
+        replay, env = data.get("replay") or {}, data.get("env") or {}
+        if not isinstance(replay, dict) or replay.get("constraint_frames") is not None:
+            return data
+        length = env.episode_length if isinstance(env, EnvConfig) else env.get("episode_length")
+        if not isinstance(length, int) or isinstance(length, bool) or length <= 0:
+            length = EnvConfig.model_fields["episode_length"].default  # a bad length is refused by EnvConfig
+        return {**data, "replay": {**replay, "constraint_frames": early_frames_for(length)}}
+
     @model_validator(mode="after")
     def _batch_split(self) -> Config:
         frames, length = self.replay.constraint_frames, self.env.episode_length
@@ -322,6 +344,11 @@ class Config(_Section):
         return self
 
 
+def early_frames_for(episode_length: int) -> int:
+    """K, the early frames per episode in TRAIL's constraining sets: 5% of the episode, at least 1."""
+    return max(1, episode_length // 20)
+
+
 class ConfigError(ValueError):
     """A bad config file or override; the message is one line naming the key and the expectation."""
 
@@ -329,6 +356,12 @@ class ConfigError(ValueError):
 def demo_rows(config: Config) -> int:
     """How many rows of each learner batch come from the demonstration table."""
     return round(config.learner.batch_size * config.replay.demo_fraction)
+
+
+def reward_range(config: Config) -> tuple[float, float]:
+    """The per-step rewards whose discounted sums, at any horizon, stay within [v_min, v_max]."""
+    scale = 1.0 - config.learner.discount
+    return config.learner.v_min * scale, config.learner.v_max * scale
 
 
 def uses_discriminator(config: Config) -> bool:

@@ -36,6 +36,18 @@ def categorical_projection(next_probs: Tensor, rewards: Tensor, discounts: Tenso
     return torch.einsum("bi,bij->bj", next_probs, weights)
 
 
+def clipped_target_share(next_probs: Tensor, rewards: Tensor, discounts: Tensor, atoms: Tensor) -> Tensor:
+    """The share of the target distribution's mass that :func:`categorical_projection` clips onto the support's
+    ends: the next-state probability on atoms whose shifted value ``r + discount * z`` lies below ``atoms[0]`` or
+    above ``atoms[-1]``, averaged over the batch. Above 0, the critic cannot represent those returns. A target
+    within float rounding of an end (1e-5 of the support's span) counts as inside."""
+    with torch.no_grad():
+        targets = rewards[:, None] + discounts[:, None] * atoms[None, :]
+        slack = 1e-5 * (atoms[-1] - atoms[0])
+        outside = (targets < atoms[0] - slack) | (targets > atoms[-1] + slack)
+        return (next_probs * outside).sum(-1).mean()
+
+
 def d4pg_critic_loss(
     logits: Tensor,
     next_probs: Tensor,
@@ -116,9 +128,8 @@ def trail_discriminator_loss(
     """TRAIL's loss gail(e, a) - 1[acc >= 1/2] * gail(ce, ca) (paper section 4, negated for minimisation).
 
     ``acc`` is :func:`discriminator_accuracy` on the constraining sets; exactly 1/2 counts as violated and the
-    indicator carries no gradient. :func:`trail_constraint_term` has the other terms and rules.
-    ``reduction="sum"`` weighs every set by its size, as Eq. 3's sums do (divided by the expert and agent
-    rows, so the learning rate keeps its scale); ``"mean"`` weighs every set alike.
+    indicator carries no gradient. :func:`trail_constraint_term` has the other terms and rules. ``reduction``:
+    :func:`set_weights` (``"mean"`` weighs every set alike; ``"sum"`` is Eq. 3's sums over N pairs).
     """
     weights = set_weights([x.numel() for x in (expert_logits, agent_logits, constraint_expert_logits,
                                                constraint_agent_logits)], reduction)  # fmt: skip
@@ -136,11 +147,26 @@ def trail_discriminator_loss(
 
 
 def set_weights(sizes: list[int], reduction: Literal["mean", "sum"] = "mean") -> list[float]:
-    """Each set's weight on its mean loss: 1 for ``mean``; for ``sum`` its size over the expert and agent rows
-    (``sizes`` are expert, agent, then any constraining sets)."""
+    """Each set's weight on its mean loss (``sizes``: expert, agent, then any constraining sets' row counts).
+
+    ``mean``: 1 for every set. ``sum``: paper Eq. 3 as written, in which each G sums N expert and N agent terms,
+    N pairs of one expert and one agent example: a pair of sets counts min(sizes) pairs, both its sets weigh N
+    (N times their means), and the loss is divided by the main pair's N so the learning rate keeps its scale.
+    With constraining sets as large as the batch's expert rows (the default, 64 and 64) it equals ``mean``.
+    """
     if reduction == "mean":
         return [1.0] * len(sizes)
-    return [n / (sizes[0] + sizes[1]) for n in sizes]
+    pairs = [min(sizes[i], sizes[i + 1]) for i in range(0, len(sizes), 2)]
+    return [pairs[i // 2] / pairs[0] for i in range(len(sizes))]
+
+
+def logit_penalty(logits: list[Tensor], main_rows: int) -> Tensor:
+    """sum(logit^2) over every row of every set, divided by the main batch's rows (expert + agent).
+
+    Every row weighs the same, 1 / main_rows, whatever other sets a method adds: GAIL's batch rows and TRAIL's
+    are penalised alike, and TRAIL's constraining rows at the same per-row weight.
+    """
+    return torch.cat([x.flatten() for x in logits]).pow(2).sum() / main_rows
 
 
 def constraint_violated(

@@ -67,3 +67,23 @@ def test_logit_penalty_adds_the_mean_squared_logit_to_the_loss_and_shrinks_the_l
         runs[weight] = metrics
     assert "logit_penalty" not in runs[0.0] and runs[0.1]["logit_penalty"] > 0
     assert runs[0.1]["logit_abs_max"] < runs[0.0]["logit_abs_max"]
+
+
+def test_the_logit_penalty_weighs_a_batch_row_the_same_in_gail_and_trail():
+    gen = torch.Generator().manual_seed(2)
+    batch = [{"features": torch.randn(n, 4, generator=gen) * 4} for n in (16, 48)]
+    sets = [{"features": torch.randn(16, 4, generator=gen) * 4} for _ in range(2)]
+    torch.manual_seed(0)
+    discriminator, config = _features_discriminator(logit_penalty=1.0, augment={"enabled": False})
+    with torch.no_grad():
+        logits = [discriminator(s) for s in batch + sets]
+    batch_part = sum(x.pow(2).sum() for x in logits[:2]).item() / 64
+    sets_part = sum(x.pow(2).sum() for x in logits[2:]).item() / 64
+    reported = {}
+    for name, given in (("gail", batch), ("trail", batch + sets)):
+        copy_ = copy.deepcopy(discriminator)
+        optimizer = torch.optim.SGD(copy_.parameters(), lr=0.0)  # report the penalty, change nothing
+        reported[name] = discriminator_step(copy_, optimizer, config, given, gen)["logit_penalty"].item()
+    # Per row 1 / (the batch's 64 rows) in both: GAIL's penalty is the batch's part, TRAIL's adds its sets' rows.
+    assert reported["gail"] == pytest.approx(batch_part, rel=1e-5)
+    assert reported["trail"] == pytest.approx(batch_part + sets_part, rel=1e-5)

@@ -11,6 +11,7 @@ import torch
 
 from tests.learner.setups import pixel_setup, small_config
 from trail.batch import Batch
+from trail.config import reward_range
 from trail.learner import Learner
 from trail.learner.diagnostics import spurious_feature_run
 from trail.losses import imitation_reward
@@ -250,3 +251,30 @@ def test_constraint_media_are_the_constraining_sets_frames_with_their_scores():
             expected = torch.sigmoid(learner.discriminator(head)).numpy()
         np.testing.assert_allclose(arrays[f"{side}_scores"], expected, rtol=1e-6)
     assert learner.constraint_media(pixel_setup(small_config("gail"))[1].batch()) is None  # GAIL has no sets
+
+
+def test_the_learner_logs_the_share_of_critic_targets_off_the_support_and_the_support_clip_removes_it():
+    # D4PGfD's reward 1 on every demo row, on a [-10, 10] support with discount 0.99: 1 + 0.99 * 10 > 10.
+    shares = {}
+    for clip in ("none", "support"):
+        torch.manual_seed(0)
+        learner, data = pixel_setup(small_config("d4pgfd", learner={"reward_clip": clip}))
+        batch = dataclasses.replace(data.batch(), env_reward=data.batch().is_demo.float()[:, None])
+        metrics = learner.step(batch).metrics
+        shares[clip] = metrics["critic_target_clipped"]
+        assert metrics["reward_step_max"] == 1.0  # the reward as the method gives it, before any clip
+    assert 0.0 < shares["none"] < 1.0
+    assert shares["support"] == 0.0 and metrics["reward_clipped"] == pytest.approx(0.25)  # the demo rows' rewards
+    assert metrics["reward_max"] == pytest.approx(10 * (1 - 0.99))
+
+
+def test_the_support_clip_applies_to_every_method_and_only_past_the_supports_reward_range():
+    config = small_config("gail", learner={"reward_clip": "support", "v_min": 0.0, "v_max": 150.0, "discount": 0.95})
+    assert reward_range(config) == pytest.approx((0.0, 7.5))
+    learner, data = pixel_setup(config)
+    with torch.no_grad():  # a D whose every logit is 20: reward softplus(20) ~ 20 per step, clipped to 7.5
+        learner.discriminator.head[-1].weight.zero_()
+        learner.discriminator.head[-1].bias.fill_(20.0)
+    rewards, metrics = learner._rewards(data.batch())
+    assert torch.allclose(rewards, torch.full_like(rewards, 7.5)) and metrics["reward_clipped"] == 1.0
+    assert metrics["reward_step_max"] == pytest.approx(20.0, abs=1e-6)

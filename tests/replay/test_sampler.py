@@ -136,9 +136,11 @@ def test_uniform_discriminator_rows_ignore_the_priorities_the_batch_follows():
         assert len(uniform_codes) == len(agent_codes) == 3000
         favourite_code = codes(sampled.batch.observation)[0]
         assert np.mean(agent_codes == favourite_code) > 0.3
-        # 29 ready transitions (10 + 7 + 12), drawn uniformly: each near 1/29, the favourite included.
-        counts = np.unique(uniform_codes, return_counts=True)[1]
-        assert len(counts) == 29 and np.all(np.abs(counts / 3000 - 1 / 29) < 0.015)
+        # 32 stored frames (11 + 8 + 13), drawn uniformly: each near 1/32, the favourite included, and so is each
+        # episode's final frame (an actor's early stop), which starts no transition.
+        frames, counts = np.unique(uniform_codes, return_counts=True)
+        assert len(counts) == 32 and np.all(np.abs(counts / 3000 - 1 / 32) < 0.015)
+        assert {1010, 2007, 3012} <= set(frames.tolist()) and not {1010, 2007, 3012} & set(agent_codes.tolist())
         assert not np.isin(uniform_codes // 1000, [7]).any()  # never a demonstration
     with make_replay(4, discriminator_rows="prioritized") as replay:
         assert replay.sample(8).batch.discriminator_agent is None
@@ -153,7 +155,7 @@ def test_uniform_discriminator_rows_forget_overwritten_slots_and_survive_a_check
         state = replay.sampler.agent.state()
         replay.sampler.agent.uniform.load_state(np.zeros(15))  # a fresh tree, then the checkpoint's state
         replay.sampler.agent.load_state(state)
-        assert sorted(set(codes(replay.sample(400).batch.discriminator_agent))) == list(range(2000, 2010))
+        assert sorted(set(codes(replay.sample(400).batch.discriminator_agent))) == list(range(2000, 2011))
 
 
 def test_priority_updates_for_overwritten_slots_are_ignored():

@@ -240,7 +240,8 @@ def _method_traits(spec: ExperimentSpec, method: MethodSpec) -> tuple[str, str]:
     if d.logit_penalty > 0:
         bound += f", logit penalty {d.logit_penalty:g}"
     if config.learner.method == "trail":
-        sets = f"K = {replay.constraint_frames} ({replay.constraint_source})"
+        early = replay.constraint_source == "early"
+        sets = f"first K = {replay.constraint_frames} frames" if early else "random-policy sets"
         what = f"TRAIL, {d.constraint_loss} constraint on {d.constraint_rule.replace('_', ' ')}, {bound}, {sets}"
     elif uses_discriminator(config):
         what = f"GAIL, {bound}"

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from trail.config import Config, ConfigError, load_config
-from trail.experiments.spec import ExperimentSpec, RunSpec, SpecError
+from trail.experiments.spec import Budget, ExperimentSpec, RunSpec, SpecError
 from trail.metrics import MetricsFollower
 from trail.rundir import RunDir, RunDirError
 
@@ -39,26 +39,36 @@ class Plan:
 
 
 def plan_run(spec: ExperimentSpec, run: RunSpec) -> Plan:
-    """Decide from the run directory whether `run` is finished, to be resumed, or to be started."""
+    """Decide from the run directory whether `run` is finished, to be resumed, or to be started (again)."""
     overrides = spec.run_overrides(run)
     try:
         config = load_config(run.method.config, overrides)
     except ConfigError as error:
         raise SpecError(f"{run.label}: {error}") from None
+    budget = spec.budget_of(run.method)
     rundir = RunDir(run.path)
     if not rundir.config_file.is_file():
-        return Plan(run, "start", config, spec.budget.wall_seconds, overrides)
+        return Plan(run, "start", config, budget.wall_seconds, overrides)
     try:
         state = rundir.read_state()
     except RunDirError as error:
         raise SpecError(f"{run.label}: {error}") from None
     end = state.get("end") or {}
+    if short_of_steps(budget, end):  # stopped by its wall-clock safety: incomplete, so run again from the start
+        return Plan(run, "start", config, budget.wall_seconds, overrides)
     spent = float(state.get("wall_seconds", 0.0))
-    left = None if spec.budget.wall_seconds is None else spec.budget.wall_seconds - spent
-    steps_done = spec.budget.learner_steps is not None and int(end.get("learner_step", 0)) >= spec.budget.learner_steps
+    left = None if budget.wall_seconds is None else budget.wall_seconds - spent
+    steps_done = budget.learner_steps is not None and int(end.get("learner_step", 0)) >= budget.learner_steps
     if end.get("complete") or steps_done or (left is not None and left < _MIN_SECONDS_LEFT):
         return Plan(run, "skip", config, left, overrides)
     return Plan(run, "resume", config, left, overrides)
+
+
+def short_of_steps(budget: Budget, end: dict[str, Any]) -> bool:
+    """Whether a run that ended had a learner-step budget and stopped before it: its wall limit is only a safety
+    then, and a run it stopped is incomplete (run again, never reported with fewer steps)."""
+    steps = budget.learner_steps
+    return bool(end.get("complete")) and steps is not None and int(end.get("learner_step", 0)) < steps
 
 
 def launch_command(plan: Plan, demos: tuple[str, str | None] | None) -> list[str]:
@@ -192,7 +202,12 @@ class ExperimentRunner:
         code = entry.process.returncode
         end = RunDir(entry.plan.run.path).read_state().get("end") or {}
         took = time.monotonic() - entry.started
-        if code == 0 and end.get("complete"):
+        budget = self.spec.budget_of(entry.plan.run.method)
+        if code == 0 and short_of_steps(budget, end):
+            self.failed.append(entry.plan.run.label)
+            outcome = (f"incomplete after {took:.0f} s: {end.get('reason', '')} at step {end.get('learner_step')} of"
+                       f" {budget.learner_steps}; the next run of this command starts it again")  # fmt: skip
+        elif code == 0 and end.get("complete"):
             self.finished += 1
             outcome = f"finished in {took:.0f} s ({end.get('reason', '')})"
         elif self.interrupts:

@@ -42,6 +42,11 @@ class Budget:
             parts.append(f"{self.wall_seconds:g} s")
         return " or ".join(parts)
 
+    def text(self) -> str:
+        """The budget as `parse_budget` reads it back: `20000steps,600s`."""
+        steps = [f"{self.learner_steps}steps"] if self.learner_steps else []
+        return ",".join(steps + ([f"{self.wall_seconds:g}s"] if self.wall_seconds else []))
+
 
 def parse_budget(text: str | int | float) -> Budget:
     """`2h`, `30m`, `1h30m`, `600s` or `600` (seconds), `20000steps`, or `20000steps,30m` (both)."""
@@ -63,11 +68,13 @@ def parse_budget(text: str | int | float) -> Budget:
 
 @dataclasses.dataclass(frozen=True)
 class MethodSpec:
-    """One column of the matrix: a launch config and the overrides that make this variant of it."""
+    """One column of the matrix: a launch config, the overrides that make this variant of it, and its own
+    budget where it differs from the matrix's (a control run longer, say)."""
 
     name: str
     config: Path
     overrides: tuple[str, ...] = ()
+    budget: Budget | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +109,7 @@ class ExperimentSpec:
 
     def run_overrides(self, run: RunSpec) -> list[str]:
         """The `--set` values of one run: the spec's, the method's, then task, seed and budget."""
-        budget = self.budget
+        budget = self.budget_of(run.method)
         wall = budget.wall_seconds if budget.wall_seconds else UNLIMITED_WALL_SECONDS
         values = [*self.overrides, *run.method.overrides, f"env.task={run.task}", f"launch.seed={run.seed}",
                   f"learner.seed={run.seed}", f"launch.max_wall_seconds={wall:.1f}"]  # fmt: skip
@@ -110,18 +117,23 @@ class ExperimentSpec:
             values.append(f"launch.max_learner_steps={budget.learner_steps}")
         return values
 
+    def budget_of(self, method: MethodSpec) -> Budget:
+        """The budget a method's runs get: its own, or the matrix's."""
+        return method.budget or self.budget
+
     def to_yaml(self) -> str:
         """The spec as a YAML file that `load_spec` reads back (method configs as absolute paths)."""
-        budget = ",".join(
-            ([f"{self.budget.learner_steps}steps"] if self.budget.learner_steps else [])
-            + ([f"{self.budget.wall_seconds:g}s"] if self.budget.wall_seconds else [])
-        )
+
+        def method(m: MethodSpec) -> dict[str, Any]:
+            entry: dict[str, Any] = {"config": str(m.config), "set": list(m.overrides)}
+            return entry | ({"budget": m.budget.text()} if m.budget is not None else {})
+
         data = {
             "description": self.description,
             "tasks": list(self.tasks),
-            "methods": {m.name: {"config": str(m.config), "set": list(m.overrides)} for m in self.methods},
+            "methods": {m.name: method(m) for m in self.methods},
             "seeds": list(self.seeds),
-            "budget": budget,
+            "budget": self.budget.text(),
             "set": list(self.overrides),
             "parallel": self.parallel,
             "backend": self.backend,
@@ -177,10 +189,13 @@ def _methods(value: Any, dirs: Sequence[Path]) -> tuple[MethodSpec, ...]:
             raise SpecError(f"method name {name!r}: expected letters, digits, '_', '-' or '.' (it names a folder)")
         if isinstance(entry, str):
             entry = {"config": entry}
-        if not isinstance(entry, Mapping) or set(entry) - {"config", "set"} or "config" not in entry:
-            raise SpecError(f"method {name!r} = {entry!r}: expected a config name or {{config: NAME, set: [...]}}")
+        if not isinstance(entry, Mapping) or set(entry) - {"config", "set", "budget"} or "config" not in entry:
+            raise SpecError(
+                f"method {name!r} = {entry!r}: expected a config name or {{config: NAME, set: [...], budget: B}}"
+            )
         overrides = _overrides(entry.get("set", []), f"method {name!r} set")
-        methods.append(MethodSpec(name, find_config(str(entry["config"]), dirs), overrides))
+        budget = parse_budget(entry["budget"]) if entry.get("budget") not in (None, "") else None
+        methods.append(MethodSpec(name, find_config(str(entry["config"]), dirs), overrides, budget))
     return tuple(methods)
 
 
