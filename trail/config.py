@@ -22,18 +22,47 @@ class _Section(BaseModel):
 class EnvConfig(_Section):
     """Which task the actors step and how it is observed."""
 
+    # One of TRAIL's tasks (jaco/lift, ...), or a user's gymnasium env: gym:<registered id> (gym:Reacher-v5) or
+    # entry:<module>:<callable> (a function returning the env), made with env.kwargs (docs/own-task.md).
     task: str = "jaco/lift"
-    # Keyword variants of the task (distractors, appearance, seeded_from), passed to trail.tasks.make.
+    # Keyword variants of one of TRAIL's tasks (distractors, appearance, seeded_from), passed to trail.tasks.make.
     variant: dict[str, Any] = Field(default_factory=dict)
-    observation: Literal["pixels", "features"] = "pixels"
+    # TRAIL's tasks only: cameras, low-dimensional features, or both (a camera for D beside features for the
+    # policy, with learner.camera_keys: []). A user's env gives what it gives.
+    observation: Literal["pixels", "features", "features+pixels"] = "pixels"
+    # The side every camera is resized to.
     image_size: int = Field(default=64, ge=16, le=512)
-    # Steps per episode; the paper evaluates 200-step episodes.
+    # Steps per episode; the paper evaluates 200-step episodes. Unset for a gym: task: its registered limit.
     episode_length: int = Field(default=200, gt=0)
+    # A user's env: keyword arguments of gymnasium.make or of the entry point.
+    kwargs: dict[str, Any] = Field(default_factory=dict)
+    # A user's env: observation keys that are cameras beside those already uint8 H x W x 3.
+    camera_keys: tuple[str, ...] = ()
+    # A user's env: add env.render() (render_mode rgb_array) as the camera pixels_render.
+    render_as_camera: bool = False
+    # A user's env: the demonstrator's setting, another task spec of the same forms, for random-policy
+    # constraining sets (replay.constraint_source: random); made with env.kwargs.
+    expert: str | None = None
 
     @model_validator(mode="after")
     def _task(self) -> EnvConfig:
+        from trail.tasks.gym_env import UserTaskError, check_task, is_user_task  # gymnasium only: light
+
+        if is_user_task(self.task):
+            if self.variant:
+                raise ValueError(f"env.variant = {self.variant}: TRAIL's task options; a user's env takes env.kwargs")
+            try:
+                check_task(self.task)
+                if self.expert is not None:
+                    check_task(self.expert, "env.expert")
+            except UserTaskError as error:
+                raise ValueError(str(error)) from None
+            return self
         from trail.tasks.registry import TaskError, resolve  # MuJoCo loads here, not with the config module
 
+        for key in ("kwargs", "camera_keys", "render_as_camera", "expert"):
+            if getattr(self, key) not in ({}, (), False, None):
+                raise ValueError(f"env.{key}: for a user's env (gym:..., entry:...), not TRAIL's task {self.task!r}")
         options = {"observation": self.observation, "image_size": self.image_size, **self.variant}
         try:
             resolve(self.task, {"episode_length": self.episode_length, **options})
@@ -76,16 +105,14 @@ class DiscriminatorConfig(_Section):
     # The non-camera keys D sees when it sees features (features mode, or use_proprio); null = all of them.
     # Leaving out velocities and forces keeps D from telling agent from expert by how they move.
     feature_keys: tuple[str, ...] | None = None
-    # How the TRAIL constraint is applied. The default, chosen by benchmarks/discriminator_mechanism.py
-    # (docs/results.md, configs/trail.yaml): the paper's reversed cross-entropy, switched on by the score
-    # gap, with a logit penalty as its stabiliser. The paper's literal form is constraint_rule: accuracy,
-    # logit_bound: null, logit_penalty: 0 (its logits run off); the earlier default was the accuracy rule
-    # with logit_bound: 10, whose tanh saturates the constraint's gradient.
+    # How the TRAIL constraint is applied. The default is the winner of the pre-registered sweep
+    # (benchmarks/constraint_sweep.py, results/constraint-sweep/, docs/learner.md): the paper's reversed
+    # cross-entropy and accuracy rule, with the logit penalty as its stabiliser. The paper's literal form is the
+    # same with logit_penalty: 0 (its logits run off: 3,249 on the mechanism benchmark's pixels, vetoed).
     constraint_loss: Literal["reversed", "flipped_labels", "symmetric"] = "reversed"
-    # When the constraint counts as violated (its term on): the paper's accuracy >= 1/2 on the constraining
-    # sets, which with both sets scored "agent" reads exactly 1/2 and never switches off; or the score gap,
-    # mean D(expert set) >= mean D(agent set), which does.
-    constraint_rule: Literal["accuracy", "score_gap"] = "score_gap"
+    # When the constraint counts as violated (its term on): the paper's balanced accuracy >= 1/2 on the
+    # constraining sets; or the score gap, mean D(expert set) >= mean D(agent set).
+    constraint_rule: Literal["accuracy", "score_gap"] = "accuracy"
     # How the loss weighs its sets: each set's mean alike, or Eq. 3's sums over N expert-agent pairs per G
     # (trail.losses.set_weights; the same as mean when the constraining sets are as large as the expert rows).
     set_reduction: Literal["mean", "sum"] = "mean"
@@ -124,6 +151,8 @@ class LearnerConfig(_Section):
     critic_hidden_sizes: tuple[int, ...] = (400, 300)
     # The non-camera keys the policy and critic see (null = all of them); e.g. leave out a feature only D sees.
     feature_keys: tuple[str, ...] | None = None
+    # The cameras the policy and critic see (null = all of them; [] = none, when only D looks at pixels).
+    camera_keys: tuple[str, ...] | None = None
     # Demonstrations also train the critic and policy (D4PGfD, paper section 5, after Vecerik et al.); off:
     # they train only the discriminator and the RL update sees agent rows only (off-policy GAIL without them).
     demos_in_rl: bool = True
@@ -310,11 +339,19 @@ class Config(_Section):
 
     @model_validator(mode="before")
     @classmethod
-    def _early_frames(cls, data: Any) -> Any:
-        """An unset replay.constraint_frames follows env.episode_length (early_frames_for)."""
+    def _derived_lengths(cls, data: Any) -> Any:
+        """An unset env.episode_length of a gym: task is its registered limit; an unset replay.constraint_frames
+        follows env.episode_length (early_frames_for)."""
         if not isinstance(data, dict):
             return data
         replay, env = data.get("replay") or {}, data.get("env") or {}
+        if isinstance(env, dict) and env.get("episode_length") is None and isinstance(env.get("task"), str):
+            from trail.tasks.gym_env import registered_length
+
+            registered = registered_length(env["task"])
+            if registered is not None:
+                env = {**env, "episode_length": registered}
+                data = {**data, "env": env}
         if not isinstance(replay, dict) or replay.get("constraint_frames") is not None:
             return data
         length = env.episode_length if isinstance(env, EnvConfig) else env.get("episode_length")
@@ -324,6 +361,16 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _batch_split(self) -> Config:
+        from trail.tasks.gym_env import is_user_task
+
+        if is_user_task(self.env.task):
+            if self.replay.demos is None:
+                raise ValueError(f"replay.demos = null with env.task {self.env.task!r}: TRAIL has no scripted expert"
+                                 " for a user's env: expected a Minari dataset id or directory")  # fmt: skip
+            trail_random = self.learner.method == "trail" and self.replay.constraint_source == "random"
+            if trail_random and self.env.expert is None:
+                raise ValueError("replay.constraint_source = random with a user's env: expected env.expert, the task "
+                                 "spec of the demonstrator's setting the random policy also runs in")  # fmt: skip
         frames, length = self.replay.constraint_frames, self.env.episode_length
         if self.learner.method == "trail" and self.replay.constraint_source == "early" and frames >= length:
             raise ValueError(
@@ -362,6 +409,12 @@ def reward_range(config: Config) -> tuple[float, float]:
     """The per-step rewards whose discounted sums, at any horizon, stay within [v_min, v_max]."""
     scale = 1.0 - config.learner.discount
     return config.learner.v_min * scale, config.learner.v_max * scale
+
+
+def demos_look_different(config: Config) -> bool:
+    """Whether demonstrations are recorded with task options the actors' env does not have (another body
+    colour, say): then the reliance probe replays them in the agent's env."""
+    return {**config.env.variant, **config.replay.demo_variant} != config.env.variant
 
 
 def uses_discriminator(config: Config) -> bool:

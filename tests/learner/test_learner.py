@@ -25,10 +25,15 @@ def test_steps_on_a_fixed_batch_reduce_critic_loss_and_separate_expert_from_agen
     # Discount 0 makes the target a point mass on the reward, so the loss can fall far below log(21).
     batch = dataclasses.replace(data.batch(), discount=torch.zeros(32))
     first = learner.step(batch).metrics
-    for _ in range(199):
+    tail = []
+    for step in range(199):
         last = learner.step(batch)
+        if step >= 179:
+            tail.append(last.metrics["critic_loss"])
     assert learner.steps == 200
-    assert last.metrics["critic_loss"] < 0.3 * first["critic_loss"]
+    # The last 20 steps' mean, as one step's loss is noisy. TRAIL's reversed term (on at the accuracy rule) keeps
+    # moving D and so its reward: measured 0.26 of the first loss, against GAIL's 0.05.
+    assert np.mean(tail) < 0.4 * first["critic_loss"]
     assert last.priorities is not None and last.priorities.shape == (32,)
     assert (last.priorities > 0).all()
     # On fresh frames the goal square alone tells expert from agent.
@@ -206,12 +211,15 @@ def stability_run(steps: int, **discriminator) -> dict[str, float]:
 LITERAL = {"constraint_loss": "reversed", "constraint_rule": "accuracy", "logit_bound": None, "logit_penalty": 0.0}
 
 
-def test_default_trail_stays_bounded_and_its_constraint_switches_off_and_on():
-    # Default: reversed loss, score-gap rule, logit penalty 1e-3. The constraint binds: it is on for part of the
-    # steps, where the earlier default (accuracy rule, tanh bound 10) sat on every step in the trivial state.
+def test_default_trail_keeps_finite_logits_and_its_constraint_binds_outside_the_trivial_state():
+    # Default (issue 29's sweep): reversed loss, accuracy rule, logit penalty 1e-3. These synthetic sets carry a
+    # marker of their own, so the reversed term is unbounded by construction and only the penalty holds it
+    # (measured: max |logit| 1,001 on the sets, rewards <= 6.5). The constraint binds: on for 77% of the steps,
+    # and the sets' accuracy leaves 1/2 (mean gap 0.09), where the earlier default (accuracy rule, tanh bound 10)
+    # sat on every step at exactly 1/2, the trivial state.
     result = stability_run(2000)
-    assert result["logit_abs_max"] < 100.0
-    assert 0.01 < result["active_share"] < 0.9  # measured 0.049
+    assert result["logit_abs_max"] < 1e4 and result["reward_max"] < 25.0
+    assert 0.3 < result["active_share"] < 0.99 and result["mean_accuracy_gap"] > 0.05
     trivial = stability_run(2000, **{**LITERAL, "logit_bound": 10.0})
     assert trivial["logit_abs_max"] <= 10.0 and trivial["active_share"] > 0.99
     assert trivial["mean_accuracy_gap"] < 0.05  # accuracy ~1/2 all along: the trivial state, not a binding one
