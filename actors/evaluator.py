@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -21,14 +22,17 @@ import numpy as np
 import torch
 
 from trail.actors.actor import ActingNetworks
-from trail.config import Config, uses_discriminator
+from trail.config import Config, demos_look_different, uses_discriminator
 from trail.lifeline import become_role
 from trail.media import EVAL_EPISODE, spaced_indices
 from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
 from trail.saliency import discriminator_saliency
+from trail.tasks.replays import LateFrames, late_frames
 
+log = logging.getLogger(__name__)
 SCORE_BATCH = 256  # frames per discriminator forward pass when scoring stored frames
+RELIANCE_EPISODES = 10  # training demonstrations the reliance probe replays in the agent's body
 
 
 @dataclasses.dataclass
@@ -36,7 +40,7 @@ class EpisodeResult:
     """One evaluation episode: T steps, and T+1 frames (the reset's first) for `scores` and `frames`."""
 
     return_: float
-    success: bool  # info["success"] after the last step
+    success: bool | None  # info["success"] after the last step (None: the env does not say)
     length: int
     rewards: list[float] = dataclasses.field(default_factory=list)  # per step (T)
     scores: list[float] = dataclasses.field(default_factory=list)  # D(s) per frame (T+1); empty without D
@@ -44,17 +48,43 @@ class EpisodeResult:
 
 
 @torch.no_grad()
-def score_frames(networks: ActingNetworks, observations: dict[str, np.ndarray]) -> np.ndarray:
-    """D(s) = sigmoid(logit) of every frame of stacked `observations` (key -> (N, ...)), in batches."""
+def frame_logits(networks: ActingNetworks, observations: dict[str, np.ndarray]) -> np.ndarray:
+    """D's logit on every frame of stacked `observations` (key -> (N, ...)), in batches."""
     if networks.discriminator is None:
         raise ValueError("this method has no discriminator to score frames with")
     count = len(next(iter(observations.values())))
-    scores = []
+    logits = []
     for start in range(0, count, SCORE_BATCH):
         batch = {key: torch.from_numpy(np.ascontiguousarray(v[start : start + SCORE_BATCH])) for key, v in
                  observations.items()}  # fmt: skip
-        scores.append(torch.sigmoid(networks.discriminator(batch)).numpy())
-    return np.concatenate(scores) if scores else np.zeros(0, np.float32)
+        logits.append(networks.discriminator(batch).float().numpy())
+    return np.concatenate(logits) if logits else np.zeros(0, np.float32)
+
+
+def score_frames(networks: ActingNetworks, observations: dict[str, np.ndarray]) -> np.ndarray:
+    """D(s) = sigmoid(logit) of every frame of stacked `observations` (key -> (N, ...))."""
+    return _sigmoid(frame_logits(networks, observations))
+
+
+def late_demo_figures(networks: ActingNetworks, late: LateFrames | None) -> dict[str, float]:
+    """D on the late demonstration frames as recorded and replayed in the agent's body: mean scores, mean
+    logits and the reliance ratio (agent body / recorded; near 1 for a D that rewards the task, near 0 for one
+    that reads the body's colour). Empty without a discriminator or such frames."""
+    if networks.discriminator is None or late is None or not late.recorded:
+        return {}
+    recorded, replayed = frame_logits(networks, late.recorded), frame_logits(networks, late.replayed)
+    score, body = float(_sigmoid(recorded).mean()), float(_sigmoid(replayed).mean())
+    return {
+        "d_late_demos": score,
+        "d_late_demos_agent_body": body,
+        "late_demos_logit": float(recorded.mean()),
+        "late_demos_agent_body_logit": float(replayed.mean()),
+        "reliance_ratio": body / max(score, 1e-12),
+    }
+
+
+def _sigmoid(logits: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-logits.astype(np.float64)))
 
 
 def mean_score(networks: ActingNetworks, observations: dict[str, np.ndarray] | None, limit: int) -> float | None:
@@ -101,27 +131,33 @@ def run_episode(networks: ActingNetworks, env: gym.Env, seed: int, *, record: bo
         stacked = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
         scores = score_frames(networks, stacked).tolist()
     frames = [o[cameras[0]] for o in observations] if record else None
-    return EpisodeResult(float(sum(rewards)), bool(info["success"]), len(rewards), rewards, scores, frames)
+    success = info.get("success")
+    return EpisodeResult(float(sum(rewards)), None if success is None else bool(success), len(rewards), rewards,
+                         scores, frames)  # fmt: skip
 
 
 def summarize(results: Sequence[EpisodeResult]) -> dict[str, Any]:
-    """Episodes, mean return, success rate with its standard error sqrt(p(1-p)/n), mean D(s) on the agent."""
-    successes = np.asarray([r.success for r in results], np.float64)
+    """Episodes, mean return, success rate with its standard error sqrt(p(1-p)/n) (None when the env gives no
+    success), mean D(s) on the agent."""
+    successes = np.asarray([r.success for r in results if r.success is not None], np.float64)
     scores = [s for r in results for s in r.scores]
+    known = len(successes) > 0
     return {
         "episodes": len(results),
         "return": float(np.mean([r.return_ for r in results])) if results else math.nan,
-        "success": float(successes.mean()) if results else math.nan,
-        "success_stderr": float(successes.std() / math.sqrt(len(results))) if results else math.nan,
+        "success": float(successes.mean()) if known else (None if results else math.nan),
+        "success_stderr": float(successes.std() / math.sqrt(len(successes))) if known else None,
         "d_agent": float(np.mean(scores)) if scores else None,
     }
 
 
 def describe(row: dict[str, Any]) -> str:
-    """One log line for an evaluator row: step, success, return, D means."""
+    """One log line for an evaluator row: step, success (where the env gives it), return, D means."""
+    success = "no success signal" if row["eval_success"] is None else (
+        f"success {row['eval_success']:.3f} ± {row['eval_success_stderr']:.3f}")  # fmt: skip
     text = (
-        f"step {row['learner_step']} (version {row['param_version']}): success {row['eval_success']:.3f}"
-        f" ± {row['eval_success_stderr']:.3f} over {row['eval_episodes']} episodes, return {row['eval_return']:.1f}"
+        f"step {row['learner_step']} (version {row['param_version']}): {success} over {row['eval_episodes']}"
+        f" episodes, return {row['eval_return']:.1f}"
     )
     means = [(name, row.get(f"d_{key}")) for name, key in (("agent", "agent"), ("train demos", "train_demos"),
                                                            ("holdout demos", "holdout_demos"))]  # fmt: skip
@@ -140,9 +176,11 @@ class Evaluator:
         train_demos: dict[str, np.ndarray] | None = None,
         holdout_demos: dict[str, np.ndarray] | None = None,
         save_media: Callable[[str, dict[str, np.ndarray]], str] | None = None,
+        late_demos: LateFrames | None = None,
     ):
         self.config, self.params, self.env = config, params, env
         self.train_demos, self.holdout_demos = train_demos, holdout_demos
+        self.late_demos = late_demos  # demonstrations' late frames, also replayed in the agent's body
         # (name, arrays) -> the saved file's path for the row; None, or an env without camera: no images.
         self.save_media = save_media if camera_keys(env.observation_space) else None
         self.media_due = 0  # the learner step from which the next evaluation records its first episode
@@ -162,6 +200,8 @@ class Evaluator:
                 return None
             results.append(run_episode(self.networks, self.env, seed, record=record and i == 0))
         summary = summarize(results)
+        if summary["success"] is None and not self.evaluations:
+            log.info("the env gives no info['success'] (nor 'is_success'): evaluation reports returns only")
         limit = self.config.eval.demo_frames
         self.evaluations += 1
         media = {}
@@ -181,6 +221,7 @@ class Evaluator:
             "d_train_demos": mean_score(self.networks, self.train_demos, limit),
             "d_holdout_demos": mean_score(self.networks, self.holdout_demos, limit),
             "d_agent": summary["d_agent"],
+            **late_demo_figures(self.networks, self.late_demos),
         }
 
     def episode_media(self, result: EpisodeResult, frames: int = 8) -> dict[str, np.ndarray]:
@@ -232,7 +273,7 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     from trail.metrics import MetricsWriter
     from trail.proclog import record_failure, setup_process_logging
     from trail.rundir import RunDir, RunDirError
-    from trail.tasks.demos import load_episodes
+    from trail.tasks.datasets import load_demos
     from trail.tasks.factory import env_from_config
 
     become_role()
@@ -241,7 +282,8 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     logger = setup_process_logging(run.logs, "evaluator")
     env = params = metrics = None
     try:
-        train = holdout = None
+        train = holdout = late = None
+        env = env_from_config(config.env, seed=config.eval.seed)
         if uses_discriminator(config):
             try:
                 paths = run.demo_paths()
@@ -249,13 +291,16 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
                 logger.warning("no mean D(s) on demonstrations: %s", error)
             else:
                 limit = config.eval.demo_frames
-                train = demo_frames(load_episodes(paths.train), limit)
-                holdout = demo_frames(load_episodes(paths.holdout), limit) if paths.holdout else None
-        env = env_from_config(config.env, seed=config.eval.seed)
+                episodes = load_demos(paths.train, config.env)
+                train = demo_frames(episodes, limit)
+                holdout = demo_frames(load_demos(paths.holdout, config.env), limit) if paths.holdout else None
+                if demos_look_different(config):  # the reliance probe: the demos replayed in the agent's body
+                    late = late_frames(env, episodes[:RELIANCE_EPISODES])
+                    logger.info("reliance probe: %d demonstrations replayed in the agent's body", late.episodes)
         params = params_handle.connect()
         metrics = MetricsWriter(run.metrics_file)
         save = functools.partial(save_media, run.path) if config.rerun.record else None
-        evaluator = Evaluator(config, params, env, train, holdout, save)
+        evaluator = Evaluator(config, params, env, train, holdout, save, late)
         logger.info(
             "evaluating %d episodes (seeds from %d) every %d learner steps", config.eval.episodes,
             config.eval.seed, config.eval.period,

@@ -1,8 +1,9 @@
 """Random-policy episodes for TRAIL-Random's constraining sets (paper section 4 and Figure 8).
 
 A uniformly random policy is run "in both expert and agent settings": the expert setting is the env the
-demonstrations were recorded in (their variant, reset to their initial states), the agent setting is the
-actors' env. The frames show purposeless behaviour that differs only in task-irrelevant features.
+demonstrations were recorded in (their variant, reset to their initial states; for a user's env, `env.expert`),
+the agent setting is the actors' env. The frames show purposeless behaviour that differs only in
+task-irrelevant features.
 """
 
 from __future__ import annotations
@@ -53,11 +54,11 @@ def recorded_variant(dataset: str | Path) -> dict[str, Any] | None:
 def fill_random_tables(config: Config, replay: Any, demos: str, seed: int = 0) -> int:
     """Write `replay.random_episodes` random-policy episodes into each of the random tables; returns frames."""
     rng = np.random.default_rng(seed)
-    expert_variant = recorded_variant(demos) or {}
-    settings = {
-        "random_expert": env_from_config(config.env, seed=seed, **expert_variant, seeded_from=demos),
-        "random_agent": env_from_config(config.env, seed=seed),
-    }
+    if config.env.expert is not None:  # a user's env: the demonstrator's setting is a task spec of its own
+        expert = env_from_config(config.env, seed=seed, task=config.env.expert)
+    else:
+        expert = env_from_config(config.env, seed=seed, **(recorded_variant(demos) or {}), seeded_from=demos)
+    settings = {"random_expert": expert, "random_agent": env_from_config(config.env, seed=seed)}
     frames = 0
     try:
         for table, env in settings.items():

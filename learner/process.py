@@ -126,6 +126,7 @@ def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], repla
     """Spawn entry point: sets `done` when the step budget is reached, checkpoints once `actors_stopped`."""
     from trail.proclog import record_failure, setup_process_logging
     from trail.rundir import RunDir
+    from trail.tasks.datasets import load_demos
 
     become_role()
     torch.set_num_threads(learner_threads(config))
@@ -135,7 +136,7 @@ def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], repla
     try:
         demos = run.demo_paths()
         replay = replay_handle.connect(discount=config.learner.discount, seed=config.learner.seed)
-        count = replay.add_demonstrations_from([demos.train])
+        count = replay.add_demonstrations(load_demos(demos.train, config.env))
         learner = Learner(config, *spaces)
         params = params_handle.connect()
         job = LearnerRun(config, learner, replay, params, run, log)

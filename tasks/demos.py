@@ -278,7 +278,8 @@ def dataset_dir(dataset: str | Path, root: Path | str | None = None) -> Path:
     return _data_path(dataset, root).parent
 
 
-def _storage(dataset: str | Path, root: Path | str | None = None) -> MinariStorage:
+def read_storage(dataset: str | Path, root: Path | str | None = None) -> MinariStorage:
+    """A dataset's Minari storage (metadata, spaces, episodes); DemoError naming one that cannot be read."""
     path = _data_path(dataset, root)
     try:
         return MinariStorage.read(path)
@@ -412,12 +413,12 @@ def check_dataset_id(dataset_id: str) -> str:
 
 def count_episodes(dataset: str | Path, root: Path | str | None = None) -> int:
     """The number of episodes in a dataset, from its metadata only."""
-    return int(_storage(dataset, root).total_episodes)
+    return int(read_storage(dataset, root).total_episodes)
 
 
 def _source_metadata(source: str | Path, root: Path | str | None) -> tuple[str, dict[str, Any], str]:
     """(trail_task, trail_variant, algorithm_name) of a dataset; one trail did not write has no task and is refused."""
-    metadata = _storage(source, root).metadata
+    metadata = read_storage(source, root).metadata
     if not isinstance(metadata.get("trail_task"), str):
         raise DemoError(f"demonstration dataset {str(source)!r} has no trail_task metadata (not written by trail)")
     return (
@@ -485,27 +486,34 @@ def _commands(metadata: Mapping[str, Any]) -> np.ndarray | None:
     return np.stack([np.asarray(columns[axis], np.float32) for axis in COMMAND_AXES], axis=1)
 
 
-def load_episodes(dataset: str | Path, root: Path | str | None = None) -> list[Episode]:
-    """Every episode of a dataset (an id under `root` / $MINARI_DATASETS_PATH, or a directory) as arrays."""
-    storage = _storage(dataset, root)
+def load_episodes(
+    dataset: str | Path, root: Path | str | None = None, observations: Callable[[Any], dict] | None = None
+) -> list[Episode]:
+    """Every episode of a dataset (an id under `root` / $MINARI_DATASETS_PATH, or a directory) as arrays; a
+    dataset TRAIL did not write has its stacked observations put in TRAIL's form by `observations`
+    (trail.tasks.datasets) and no initial poses."""
+    storage = read_storage(dataset, root)
     indices = range(storage.total_episodes)
     metadata = list(storage.get_episode_metadata(indices))
+    ours = isinstance(storage.metadata.get("trail_task"), str)
     episodes = []
     for data, meta in zip(storage.get_episodes(indices), metadata, strict=True):
         rewards = np.asarray(data["rewards"], dtype=np.float32)
         successes = (data.get("infos") or {}).get("success")
         if successes is None:  # not written by trail: success is the reward, unknown at the reset
             successes = np.concatenate([[False], rewards > 0])
+        raw = data["observations"]
+        mapped = observations(raw) if observations is not None else {k: np.asarray(v) for k, v in raw.items()}
         episodes.append(
             Episode(
-                observations={key: np.asarray(value) for key, value in data["observations"].items()},
+                observations=mapped,
                 actions=np.asarray(data["actions"], dtype=np.float32),
                 rewards=rewards,
                 terminations=np.asarray(data["terminations"], dtype=bool),
                 truncations=np.asarray(data["truncations"], dtype=bool),
                 successes=np.asarray(successes, dtype=bool),
-                seed=int(meta.get("seed", -1)),
-                initial_poses=_poses(meta, dataset),
+                seed=int(meta.get("seed") if meta.get("seed") is not None else -1),
+                initial_poses=_poses(meta, dataset) if ours else {},
                 commands=_commands(meta),
             )
         )
@@ -514,5 +522,5 @@ def load_episodes(dataset: str | Path, root: Path | str | None = None) -> list[E
 
 def load_initial_states(dataset: str | Path) -> list[dict[str, list[float]]]:
     """The initial prop poses of every episode, from episode metadata only (no observations are read)."""
-    storage = _storage(dataset)
+    storage = read_storage(dataset)
     return [_poses(meta, dataset) for meta in storage.get_episode_metadata(range(storage.total_episodes))]

@@ -27,7 +27,7 @@ PROP_OFFSETS = "prop_offsets"
 # features mode with an `appearance` variant: 1.0 for the expert's body, 0.0 for the agent's. Pixels show the
 # body colour; in features mode this key is that colour, a task-irrelevant feature (the diagnostic's spurious bit).
 BODY_APPEARANCE = "body_appearance"
-OBSERVATIONS = ("pixels", "features")
+OBSERVATIONS = ("pixels", "features", "features+pixels")  # the last: both, e.g. a camera for D only
 APPEARANCES = (None, "expert", "agent")
 MAX_DISTRACTORS = len(props_lib.DISTRACTOR_COLOURS)
 
@@ -104,12 +104,12 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         pixels = {
             f"{CAMERA_PREFIX}{c}": gym.spaces.Box(0, 255, (image_size, image_size, 3), np.uint8)
             for c in workspace.cameras
-            if observation == "pixels"
+            if observation in ("pixels", "features+pixels")
         }
         proprio = {
             key: gym.spaces.Box(-np.inf, np.inf, (len(index),), np.float32) for key, index in self._sensor_index.items()
         }
-        if observation == "features":  # low-dimensional mode: proprio + every prop's pose, no camera
+        if observation != "pixels":  # low-dimensional features: proprio + every prop's pose (and a camera or not)
             proprio[TASK_STATE] = gym.spaces.Box(-np.inf, np.inf, (7 * len(self.props),), np.float32)
             proprio[PROP_OFFSETS] = gym.spaces.Box(-np.inf, np.inf, (3 * len(self.props),), np.float32)
             if appearance is not None:
@@ -238,7 +238,7 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     def _observation(self) -> dict[str, np.ndarray]:
         obs: dict[str, np.ndarray] = {}
-        if self.observation == "pixels":
+        if self.observation != "features":
             if self._renderer is None:
                 self._renderer = self._make_renderer(self.image_size)
             for name, camera in zip(self.workspace.cameras, self._camera_ids, strict=True):
@@ -246,7 +246,7 @@ class ManipulationEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         sensordata = self.data.sensordata
         for key, index in self._sensor_index.items():
             obs[key] = sensordata[index].astype(np.float32)
-        if self.observation == "features":
+        if self.observation != "pixels":
             bodies = self._task_state_bodies
             obs[TASK_STATE] = (
                 np.concatenate([self.data.xpos[bodies], self.data.xquat[bodies]], 1).ravel().astype(np.float32)

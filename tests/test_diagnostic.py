@@ -25,15 +25,16 @@ SPEC = ROOT / "configs" / "experiments" / "diagnostic_features.yaml"
 @pytest.mark.xfail(strict=True, reason="not reproduced on 2 CPU cores yet: see docs/results.md, the diagnostic")
 def test_trail_solves_the_reduced_diagnostic_where_gail_fails(tmp_path):
     spec = yaml.safe_load(SPEC.read_text())
-    methods = {name: spec["methods"][name] for name in ("trail", "gail")}
+    methods = {name: spec["methods"][name] for name in ("trail_random", "gail")}
     for name, entry in methods.items():  # absolute config paths, so the copied spec finds them
         entry = {"config": entry} if isinstance(entry, str) else dict(entry)
         methods[name] = entry | {"config": str(ROOT / "configs" / entry["config"])}
     file, out = tmp_path / "reduced.yaml", tmp_path / "exp"
     file.write_text(yaml.safe_dump(spec | {"methods": methods, "seeds": 1, "budget": "15000steps,10m"}))
-    done = subprocess.run([sys.executable, "-m", "trail.cli.experiment", "--spec", str(file), "--out", str(out)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=1800)  # fmt: skip
+    command = ["--spec", str(file), "--out", str(out), "--archive", str(tmp_path / "archive")]
+    done = subprocess.run([sys.executable, "-m", "trail.cli.experiment", *command], cwd=ROOT, capture_output=True,
+                          text=True, timeout=1800)  # fmt: skip
     assert done.returncode == 0, done.stdout[-3000:]
-    trail, gail = (summarize_run(out / "jaco" / "reach" / method / "seed0") for method in ("trail", "gail"))
-    assert trail.evaluations >= 10 and gail.evaluations >= 10
+    trail, gail = (summarize_run(out / "jaco" / "reach" / method / "seed0") for method in ("trail_random", "gail"))
+    assert len(trail.evaluations) >= 10 and len(gail.evaluations) >= 10
     assert trail.final_success >= gail.final_success + 0.3, (trail.final_success, gail.final_success)

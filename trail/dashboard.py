@@ -34,6 +34,8 @@ def blueprint() -> rrb.Blueprint:
         rrb.TimeSeriesView(origin="discriminator/accuracy", name="Discriminator accuracy"),
         # Accuracy alone hides the trivial state (both sets at one bound: active, gap ~0, no gradient).
         rrb.TimeSeriesView(origin="discriminator/constraint", name="TRAIL constraint: active, logits, gradient"),
+        # With demos in another body: D on late demo frames replayed in the agent's body over as recorded.
+        rrb.TimeSeriesView(origin="discriminator/reliance_ratio", name="Reliance ratio (agent body / recorded)"),
     )
     episode = rrb.Vertical(
         rrb.Spatial2DView(origin="eval/episode/frames", name="Evaluation episode: frames, D(s), saliency"),

@@ -140,9 +140,14 @@ class ObservationEncoder(nn.Module):
         image_size: int | None = None,
         use_proprio: bool = True,
         feature_keys: Sequence[str] | None = None,
+        cameras: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
-        self.camera_keys = camera_keys(observation_space)
+        found = camera_keys(observation_space)
+        missing = [key for key in cameras or () if key not in found]
+        if missing:
+            raise ValueError(f"camera key {missing[0]!r} is not in the observation; expected one of {found}")
+        self.camera_keys = found if cameras is None else [key for key in found if key in cameras]
         available = proprio_keys(observation_space)
         unknown = [key for key in feature_keys or () if key not in available]
         if unknown:
@@ -252,9 +257,10 @@ class ActorCritic(nn.Module):
         v_max: float = 150.0,
         num_atoms: int = 21,
         feature_keys: Sequence[str] | None = None,
+        camera_keys: Sequence[str] | None = None,
     ) -> None:
         super().__init__()
-        self.encoder = ObservationEncoder(observation_space, channels, feature_keys=feature_keys)
+        self.encoder = ObservationEncoder(observation_space, channels, feature_keys=feature_keys, cameras=camera_keys)
         dim = self.encoder.output_dim
         self.policy = Policy(dim, action_dim, policy_hidden_sizes)
         self.critic = DistributionalCritic(dim, action_dim, critic_hidden_sizes, v_min, v_max, num_atoms)
@@ -310,7 +316,7 @@ def actor_critic_from_config(
     cfg = config.learner
     return ActorCritic(
         observation_space, int(math.prod(action_space.shape)), cfg.encoder_channels, cfg.policy_hidden_sizes,
-        cfg.critic_hidden_sizes, cfg.v_min, cfg.v_max, cfg.num_atoms, cfg.feature_keys,
+        cfg.critic_hidden_sizes, cfg.v_min, cfg.v_max, cfg.num_atoms, cfg.feature_keys, cfg.camera_keys,
     )  # fmt: skip
 
 

@@ -195,3 +195,57 @@ def save_png(figure: Any, out: str | Path) -> None:
         os.replace(staging, path)
     finally:
         staging.unlink(missing_ok=True)
+
+
+@dataclasses.dataclass(frozen=True)
+class SeedSeries:
+    """One seed's figure against learner steps, for a panel of its method."""
+
+    method: str
+    seed: int
+    steps: np.ndarray
+    values: np.ndarray
+
+
+def plot_method_panels(
+    series: Sequence[SeedSeries], out: str | Path, *, ylabel: str, title: str, ylim: tuple[float, float] | None = None,
+    reference: float | None = None,
+) -> None:  # fmt: skip
+    """One panel per method (in first-seen order): each seed a thin line, their mean a thick one; `reference` a
+    dotted horizontal line (a bar to clear, say)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    methods = list(dict.fromkeys(s.method for s in series))
+    if not methods:
+        raise PlotError(f"{out}: no series to plot")
+    columns = min(len(methods), 4)
+    rows = -(-len(methods) // columns)
+    figure = Figure(figsize=(450 * columns / DPI, 320 * rows / DPI + 0.6), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(figure)
+    grid = np.atleast_1d(figure.subplots(rows, columns, sharex=True, sharey=True, squeeze=False).ravel())
+    for index, method in enumerate(methods):
+        axes, color = grid[index], f"C{index % 10}"
+        seeds = [s for s in series if s.method == method and len(s.steps)]
+        for s in seeds:
+            axes.plot(s.steps, s.values, color=color, linewidth=0.8, alpha=0.6)
+        if len(seeds) > 1:
+            try:
+                mean = mean_curve([s.steps for s in seeds], [s.values for s in seeds])
+                axes.plot(mean.x, mean.mean, color=color, linewidth=2.6, label=f"mean of {len(seeds)} seeds")
+            except PlotError:
+                pass  # seeds with no common range: the thin lines alone
+        if reference is not None:
+            axes.axhline(reference, color="0.4", linestyle=":", linewidth=1)
+        axes.set_title(f"{method} ({len(seeds)} seed{'s' if len(seeds) != 1 else ''})", fontsize="medium")
+        axes.grid(alpha=0.3)
+        if ylim is not None:
+            axes.set_ylim(*ylim)
+        if index % columns == 0:
+            axes.set_ylabel(ylabel)
+        if index >= len(methods) - columns:
+            axes.set_xlabel("learner steps")
+    for axes in grid[len(methods) :]:
+        axes.set_visible(False)
+    figure.suptitle(title)
+    save_png(figure, out)

@@ -56,6 +56,9 @@ LEARNER_SCALARS = {
     "constraint_grad_norm": "discriminator/constraint/grad_norm",
     "reward_mean": "reward/mean",
     "reward_max": "reward/max",
+    "reward_step_max": "reward/step_max",
+    "reward_clipped": "reward/clipped_share",
+    "critic_target_clipped": "critic/target_clipped_share",
     "q_mean": "critic/q_mean",
     "updates_per_second": "throughput/learner_updates_per_s",
     "replay_size": "replay/size",
@@ -64,6 +67,9 @@ EVALUATOR_SCALARS = {
     "d_train_demos": f"{SCORES}/train_demos",
     "d_holdout_demos": f"{SCORES}/holdout_demos",
     "d_agent": f"{SCORES}/eval_agent",
+    "d_late_demos": f"{SCORES}/late_demos",
+    "d_late_demos_agent_body": f"{SCORES}/late_demos_agent_body",
+    "reliance_ratio": "discriminator/reliance_ratio",
     "eval_return": "eval/return",
     "eval_success": "eval/success",
 }
@@ -78,7 +84,7 @@ RATE_WINDOW_SECONDS = 30.0
 SCORE_COLOURS = {
     "expert_batch": (0, 160, 60), "train_demos": (90, 200, 90), "holdout_demos": (0, 110, 200),
     "constraint_expert": (150, 220, 40), "agent_batch": (220, 40, 40), "eval_agent": (240, 130, 0),
-    "constraint_agent": (200, 60, 160),
+    "constraint_agent": (200, 60, 160), "late_demos": (40, 140, 40), "late_demos_agent_body": (160, 100, 40),
 }  # fmt: skip
 FLUSH_SECONDS = 5.0  # a live viewer sees rows up to this late
 
@@ -102,6 +108,7 @@ class Recording:
         self.totals: collections.deque[tuple[float, int]] = collections.deque()
         self.learner_step = self.actor_steps = 0
         self.origin: float | None = None
+        self.said_no_holdout = False
         for name, colour in SCORE_COLOURS.items():
             style = rr.SeriesLines(colors=[colour], names=[name.replace("_", " ")])
             self.stream.log(self.path(f"{SCORES}/{name}"), style, static=True)
@@ -136,6 +143,10 @@ class Recording:
             value = scalars.get(key)
             if isinstance(value, int | float) and not isinstance(value, bool):
                 self.stream.log(self.path(entity), rr.Scalars(float(value)))
+        no_holdout = row.get("d_train_demos") is not None and row.get("d_holdout_demos") is None
+        if role == "evaluator" and no_holdout and not self.said_no_holdout:  # a user's dataset may have none
+            self.said_no_holdout = True
+            self.stream.log(self.path(f"{SCORES}/holdout_demos"), rr.TextLog("no holdout"))
         if self.media and row.get("media"):
             self._log_media(row["media"])
 

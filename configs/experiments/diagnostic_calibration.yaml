@@ -1,19 +1,27 @@
 description: >
-  Calibration of the features diagnostic (configs/experiments/diagnostic_features.yaml, issue 18): the same
-  task, budget and settings, run with the controls that fix its number of demonstrations N
-  (replay.demo_episodes). With N demonstrations in the RL replay, the oracle reward (1 on demonstration
-  frames, 0 on agent frames: a D that tells them apart by anything, the colour included) must not solve the
-  task (<= 0.2), nor behaviour cloning (<= 0.3), while GAIL+AES without the appearance variant, whose D has
-  no colour to read, must (>= 0.8 at 20k steps). docs/results.md records the calibration.
+  Calibration of the features diagnostic (configs/experiments/diagnostic_features.yaml, issue 30): the same task,
+  settings and N = 5 demonstrations, with its controls, decided before any TRAIL, GAIL or GAIL+AES run of the
+  matrix. The positive control, GAIL+AES without the appearance variant (its D has no colour to read), runs to 60k
+  learner steps on 2 seeds, evaluated every 1k; the budget B of every other run is the smallest of 20k, 30k, 40k
+  and 60k steps at which both its seeds' final success (the mean of the last 3 evaluations up to that step) is at
+  least 0.8 (python -m trail.experiments.calibration results/diagnostic_calibration), and with none the
+  calibration is the result. At B: the negative control, GAIL+AES whose D sees only body_appearance (it can read
+  nothing but the colour, and pays GAIL's own reward for it), on 2 seeds, must stay at or below 0.2; BC and the
+  oracle reward are reported on one seed each (BC is a reference: TRAIL's bar becomes max(0.8, BC + 0.2)). The
+  wall-clock limits are safeties, over twice the expected time: a run one stops is incomplete and runs again.
 tasks: [jaco/reach]
 methods:
-  oracle: oracle.yaml
-  bc: bc.yaml
   gail_aes_clean:
     config: gail_aes.yaml
     set: [env.variant.appearance=null, replay.demo_variant.appearance=null, "discriminator.feature_keys=[prop_offsets]"]
-seeds: 1
-budget: 20000steps,13m
+    budget: 60000steps,50m
+  gail_aes_colour_only:
+    config: gail_aes.yaml
+    set: ["discriminator.feature_keys=[body_appearance]"]
+  bc: {config: bc.yaml, seeds: 1}
+  oracle: {config: oracle.yaml, seeds: 1}
+seeds: 2
+budget: 60000steps,50m  # B, once the positive control has fixed it
 set:
   env: {observation: features, episode_length: 50, variant: {appearance: agent}}
   replay: {demo_variant: {appearance: expert}, demo_episodes: 5, holdout_episodes: 25, n_step: 5, min_size: 1000}

@@ -1,19 +1,21 @@
 description: >
-  The spurious-feature diagnostic from features (issue 18's redesign): jaco/reach where the expert's body
-  and the agent's differ in colour (appearance variant). The discriminator sees [prop_offsets,
-  body_appearance], the colour as one bit; the policy and the critic never see the bit. Demonstrations are
-  in the RL replay (D4PGfD, paper section 5; replay.demo_fraction 0.25), few of them: N =
-  replay.demo_episodes, the same for every method, chosen by configs/experiments/diagnostic_calibration.yaml
-  (docs/results.md). TRAIL uses random-policy constraining sets and AES. 9 runs of 13 minutes: under 2 hours
-  on 2 CPU cores. The extra arm, TRAIL with early frames (configs/trail.yaml), runs as its own matrix:
-  --methods trail --out runs/diagnostic-features-early.
+  The spurious-feature diagnostic from features (issues 18 and 30): jaco/reach where the expert's body and the
+  agent's differ in colour (appearance variant). The discriminator sees [prop_offsets, body_appearance], the
+  colour as one bit; the policy and the critic never see the bit. N = 5 demonstrations are in the RL replay
+  (D4PGfD, paper section 5; replay.demo_fraction 0.25), the same for every method, and every run has the budget B
+  the calibration fixed (configs/experiments/diagnostic_calibration.yaml, docs/results.md). TRAIL-Random with
+  AES is the primary arm; TRAIL-early uses the first K = 2 frames (5% of the 50 steps, the paper's proportion).
+  GAIL+AES and TRAIL differ only in the constraining sets. Acceptance, pre-registered: TRAIL-Random final >=
+  max(0.8, BC + 0.2) with no seed below 0.6, and reliance ratio >= 0.5; GAIL and GAIL+AES final <= 0.3 with no
+  seed above 0.4, and reliance ratio <= 0.05.
 tasks: [jaco/reach]
 methods:
-  trail: trail_random.yaml
+  trail_random: trail_random.yaml
+  trail_early: trail.yaml
   gail: gail.yaml
   gail_aes: gail_aes.yaml
 seeds: 3
-budget: 20000steps,13m
+budget: 60000steps,50m  # B, as the calibration fixes it
 set:
   env: {observation: features, episode_length: 50, variant: {appearance: agent}}
   replay: {demo_variant: {appearance: expert}, demo_episodes: 5, holdout_episodes: 25, n_step: 5, min_size: 1000}

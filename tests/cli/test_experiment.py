@@ -58,7 +58,8 @@ def test_usage_errors_are_one_line_and_leave_the_directory_alone(tmp_path, capsy
 def test_a_matrix_cell_runs_resumes_after_ctrl_c_is_skipped_when_done_and_is_reported(tmp_path):
     spec, out = write_spec(tmp_path / "spec.yaml"), tmp_path / "exp"
     run = out / "jaco" / "lift" / "trail" / "seed0"
-    first = experiment("--spec", str(spec), "--out", str(out))
+    archive = ["--archive", str(tmp_path / "archive")]
+    first = experiment("--spec", str(spec), "--out", str(out), *archive)
     deadline = time.monotonic() + 240
     while not any(r.get("learner_step", 0) >= 10 for r in _rows(run, "learner")):
         assert first.poll() is None, first.communicate()[0]
@@ -73,7 +74,7 @@ def test_a_matrix_cell_runs_resumes_after_ctrl_c_is_skipped_when_done_and_is_rep
     stopped_at = _rows(run, "learner")[-1]["learner_step"]
     assert stopped_at < 40
 
-    again = experiment("--out", str(out))  # the stored spec: no flags needed to resume
+    again = experiment("--out", str(out), *archive)  # the stored spec: no matrix flags needed to resume
     output = again.communicate(timeout=300)[0]
     assert again.returncode == 0, output
     assert "jaco/lift trail seed0: resumed" in output and "finished in" in output
@@ -86,9 +87,10 @@ def test_a_matrix_cell_runs_resumes_after_ctrl_c_is_skipped_when_done_and_is_rep
     assert (out / "curves-jaco-lift.png").stat().st_size > 0
     assert (out / "demos").is_dir() and not (run / "demos").exists()  # demos recorded once, shared
 
-    third = experiment("--out", str(out))
+    assert (tmp_path / "archive" / "runs" / "jaco" / "lift" / "trail" / "seed0.json").is_file()
+    third = experiment("--out", str(out), *archive)
     output = third.communicate(timeout=120)[0]
-    assert third.returncode == 0 and "finished before, skipped" in output, output
+    assert third.returncode == 0 and "jaco/lift trail seed0: finished in the archive" in output, output
 
 
 def _rows(run: Path, role: str) -> list[dict]:

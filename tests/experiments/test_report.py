@@ -3,63 +3,27 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-from trail.config import load_config
+from tests.experiments.fakes import write_run
 from trail.experiments.analysis import expert_progress, mean_std, summarize_run
 from trail.experiments.report import write_report
 from trail.experiments.spec import build_spec, config_dirs
-from trail.metrics import MetricsWriter
 from trail.rundir import RunDir
-
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-T0 = 1_700_000_000.0
-
-
-def write_run(path: Path, config_name: str, successes: list[float], gap: float, stops: list[int], demos: str) -> None:
-    """Learner rows every 10 steps, an evaluation every 20 (D on holdout demos `gap` below train), and one
-    actor that restarts halfway (its counters go back to 0) and reports AES stop steps."""
-    run = RunDir(path)
-    run.prepare()
-    run.write_config(load_config(CONFIGS / config_name))
-    run.write_state({"demos": {"train": demos, "holdout": None}, "end": {"complete": True}, "wall_seconds": 9.0})
-    with MetricsWriter(run.metrics_file) as writer:
-        for step in range(10, 20 * len(successes) + 1, 10):
-            writer.write({"time": T0 + step, "role": "learner", "learner_step": step, "actor_steps": 50 * step,
-                          "accuracy": 0.9, "constraint_accuracy": 0.5, "constraint_active_share": 1.0,
-                          "constraint_logit_gap": 0.01, "constraint_expert_logit": -9.99,
-                          "constraint_agent_logit": -10.0, "constraint_grad_norm": 0.005})  # fmt: skip
-        for i, success in enumerate(successes):
-            writer.write({"time": T0 + 20 * i + 1, "role": "evaluator", "learner_step": 20 * i,
-                          "eval_success": success, "eval_return": 50 * success, "d_train_demos": 0.8,
-                          "d_holdout_demos": 0.8 - gap})  # fmt: skip
-        half = len(stops) // 2
-        writer.write({"time": T0, "role": "actor", "actor_id": 0, "actor_steps": 100, "episodes": 4,
-                      "early_stops": half, "stop_steps": stops[:half]})  # fmt: skip
-        writer.write({"time": T0 + 5, "role": "actor", "actor_id": 0, "actor_steps": 30, "episodes": 3,
-                      "early_stops": len(stops) - half, "stop_steps": stops[half:]})  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def demos(tmp_path_factory) -> str:
-    from trail.tasks import demos
-
-    root = tmp_path_factory.mktemp("demos")
-    variant = {"observation": "features", "episode_length": 30}
-    recording = demos.record("jaco/reach", 3, variant=variant)
-    demos.write_dataset("trail/jaco-reach/expert-v0", recording.episodes, root, task="jaco/reach", variant=variant)
-    return str(root / "trail/jaco-reach/expert-v0")
 
 
 def test_the_summary_counts_restarted_actors_and_averages_the_last_evaluations(tmp_path, demos):
     write_run(tmp_path / "r", "trail.yaml", [0.0, 0.5, 1.0, 0.75], gap=0.2, stops=[11, 12, 30, 13], demos=demos)
     summary = summarize_run(tmp_path / "r", complete=True)
-    assert (summary.final_success, summary.best_success, summary.evaluations) == (0.75, 1.0, 4)
-    assert summary.episodes == 7 and summary.early_stops == 4 and summary.stop_steps == (11, 12, 30, 13)
+    assert (summary.final_success, summary.best_success, len(summary.evaluations)) == (0.75, 1.0, 4)
+    assert summary.episodes == 7 and summary.early_stops == 4 and summary.stop_steps == (11, 12, 13, 30)
+    assert summary.stop_step_counts == {11: 1, 12: 1, 13: 1, 30: 1}
+    steps, success = summary.curve("eval_success")
+    assert steps.tolist() == [0, 20, 40, 60] and success.tolist() == [0.0, 0.5, 1.0, 0.75]
+    assert [row["learner_step"] for row in summary.learner_curve] == list(range(10, 81, 10))
     assert summary.d_train - summary.d_holdout == pytest.approx(0.2)
     assert summary.learner_step == 80 and summary.actor_steps == 4000
 
@@ -99,12 +63,13 @@ def test_the_report_tables_mean_and_std_over_seeds_with_figures(tmp_path, demos)
     assert [s["best_success"] for s in seeds] == pytest.approx([0.8, 1.0])
     assert all(s["reliance_ratio"] is None for s in seeds)  # one body for demos and agent: nothing to compare
     assert "| jaco/reach | trail | 0.90 ± 0.00 (n=2) | 0.800 ± 0.000 (n=2) | 0.780" in report
-    # The trivial state, spelled out: accuracy ½, active on every step, no gap, both sets at the bound.
-    assert ("| jaco/reach | trail | 0.500 ± 0.000 (n=2) | 1.000 ± 0.000 (n=2) | 0.010 ± 0.000 (n=2) "
-            "| -9.990 ± 0.000 (n=2) | -10.000 ± 0.000 (n=2) | 0.005 ± 0.000 (n=2) |") in report  # fmt: skip
+    # The trivial state, spelled out for each run: accuracy ½, active on every step, no gap, both sets at the bound.
+    for seed in (0, 1):
+        assert f"| jaco/reach | trail | {seed} | 0.500 | 1.000 | 0.010 | -9.990 | -10.000 | 0.005 | – |" in report
+    assert "| jaco/reach | trail | 1 | 0.83 | 1.00 | 80 | – |" in report  # every run on its own row
     assert "| 0.400 ± 0.000 (n=2) |" in report  # gail_aes's train - held-out gap
-    quartiles = " / ".join(f"{q:.0f}" for q in np.percentile([10, 11, 12, 40] * 2, [25, 50, 75]))
-    assert f"| jaco/reach | trail | 14 | 57% | {quartiles} | 10–40 |" in report  # 8 of 14 episodes ended by AES
+    quartiles = " / ".join(f"{q:.0f}" for q in np.percentile([10, 11, 12, 40], [25, 50, 75]))
+    assert f"| jaco/reach | trail | 1 | 7 | 57% | {quartiles} | 10–40 |" in report  # 4 of 7 episodes ended by AES
     assert "| jaco/reach | 3 |" in report  # the expert progress row, from the runs' demos
     for name in ("curves-jaco-reach.png", "demo-scores-jaco-reach.png"):
         assert f"]({name})" in report

@@ -62,16 +62,19 @@ def _check_args(args: argparse.Namespace) -> None:
 def _run_config(args: argparse.Namespace, run: RunDir) -> tuple[Config, Config]:
     """(the run's config with --set applied, the config to evaluate: --task replacing env.task)."""
     from trail.config import validate_config
+    from trail.tasks.gym_env import is_user_task
     from trail.tasks.registry import resolve
 
     config = run.read_config(args.sets)
     evaluated = config
     if args.task is not None:
-        resolve(args.task, dict(config.env.variant))  # a one-line TaskError for an unknown name or option
+        if not is_user_task(args.task):
+            resolve(args.task, dict(config.env.variant))  # a one-line TaskError for an unknown name or option
         data = config.model_dump(mode="json")
         data["env"]["task"] = args.task
-        evaluated = validate_config(data)
-    if args.video is not None and evaluated.env.observation != "pixels":
+        evaluated = validate_config(data)  # a user's task spec is checked here
+    user = is_user_task(evaluated.env.task)
+    if args.video is not None and not user and evaluated.env.observation == "features":
         raise UsageError(f"--video needs camera images; env.observation is {evaluated.env.observation!r}")
     return config, evaluated
 
@@ -179,8 +182,10 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
 
     from trail.actors.evaluator import run_episode, summarize
     from trail.learner.checkpoint import load_checkpoint, resolve_checkpoint
+    from trail.observations import camera_keys
     from trail.rundir import RunDirError
-    from trail.tasks.demos import DemoError, load_episodes
+    from trail.tasks.datasets import load_demos
+    from trail.tasks.demos import DemoError
     from trail.tasks.factory import env_from_config
 
     file = resolve_checkpoint(args.checkpoint if args.checkpoint is not None else run.checkpoints)
@@ -193,6 +198,9 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
     try:
         if args.task is not None:
             _check_spaces(config, evaluated, env)
+        if args.video is not None and not camera_keys(env.observation_space):
+            raise UsageError(f"--video needs camera images; {evaluated.env.task} observes no camera (a user's env: "
+                             "env.render_as_camera or env.camera_keys)")  # fmt: skip
         networks = _networks(config, env, learner, file)
         print(f"checkpoint {file}: learner step {int(learner['steps'])}, method {config.learner.method}, "
               f"task {evaluated.env.task}, fresh seeds from {base}", flush=True)  # fmt: skip
@@ -205,7 +213,7 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
         del fresh
         try:
             holdout = run.demo_paths().holdout
-            seeds = [episode.seed for episode in load_episodes(holdout)] if holdout is not None else []
+            seeds = [episode.seed for episode in load_demos(holdout, config.env)] if holdout is not None else []
             note = "the run has no holdout demonstrations" if holdout is None else ""
         except (RunDirError, DemoError) as error:
             seeds, note = [], str(error)
@@ -232,13 +240,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     from trail.config import ConfigError
     from trail.learner.checkpoint import CheckpointError
     from trail.rundir import RunDir, RunDirError
+    from trail.tasks.gym_env import UserTaskError
     from trail.tasks.registry import TaskError
 
     run = RunDir(args.run_dir)
     try:
         config, evaluated = _run_config(args, run)
         return _evaluate(args, run, config, evaluated)
-    except (UsageError, ConfigError, RunDirError, TaskError, CheckpointError) as error:
+    except (UsageError, ConfigError, RunDirError, TaskError, CheckpointError, UserTaskError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -13,6 +13,7 @@ import yaml
 from trail.cli.common import Parser, UsageError, add_set_argument
 
 if TYPE_CHECKING:
+    from trail.experiments.archive import Archive
     from trail.experiments.spec import ExperimentSpec
 
 PROG = "trail-experiment"
@@ -36,7 +37,18 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--backend", choices=("local", "ray"), help="where runs execute (default local)")
     add_set_argument(parser, "overrides", "a config override for every run, e.g. --set learner.batch_size=64")
     parser.add_argument("--out", metavar="DIR", help="the experiment directory")
-    parser.add_argument("--report", metavar="DIR", help="only (re)write DIR/report.md from the runs in DIR")
+    parser.add_argument(
+        "--report",
+        metavar="DIR",
+        help="only (re)write DIR/report.md from the runs in DIR, or "
+        "from an archive (DIR holding runs/ and experiment.yaml, e.g. results/<spec name>)",
+    )
+    parser.add_argument(
+        "--archive",
+        metavar="DIR",
+        help="where finished runs' summaries are kept and looked up "
+        "(default results/<spec name>, for a matrix given by --spec or stored with its name)",
+    )
     parser.add_argument("--dry-run", action="store_true", help="print what each run would do and exit")
     return parser
 
@@ -50,6 +62,7 @@ def _spec_data(args: argparse.Namespace, out: Path) -> tuple[dict[str, Any], lis
     if args.spec:
         path = Path(args.spec)
         data = read_spec_file(path)
+        data.setdefault("name", path.stem)
         dirs = [path.parent, path.parent.parent]
     elif stored.is_file():  # resuming: the stored matrix (flags that change it are refused by _check_stored)
         data = read_spec_file(stored)
@@ -57,7 +70,11 @@ def _spec_data(args: argparse.Namespace, out: Path) -> tuple[dict[str, Any], lis
         data = {}
     for flag in _MATRIX_FLAGS:
         value = getattr(args, flag)
-        if value is not None:
+        if value is None:
+            continue
+        if flag == "methods" and args.spec and isinstance(data.get("methods"), dict):
+            data["methods"] = _some_methods(data["methods"], value, args.spec)  # a part of the spec's matrix
+        else:
             data[flag] = value
     for override in args.overrides:
         if override.partition("=")[0].strip() == "env.task":  # each run's task comes from the matrix
@@ -68,6 +85,26 @@ def _spec_data(args: argparse.Namespace, out: Path) -> tuple[dict[str, Any], lis
             spec_set = flatten_sections(spec_set)
         data["set"] = [*spec_set, *args.overrides]
     return data, dirs
+
+
+def _some_methods(methods: dict[str, Any], names: str, spec: str) -> dict[str, Any]:
+    """The spec's methods named in `names` (comma-separated), in the spec's order."""
+    wanted = [name for name in names.split(",") if name]
+    unknown = [name for name in wanted if name not in methods]
+    if unknown or not wanted:
+        raise UsageError(f"--methods {names}: expected names of {spec}'s methods: {', '.join(methods)}")
+    return {name: entry for name, entry in methods.items() if name in wanted}
+
+
+def _archive(args: argparse.Namespace, spec: ExperimentSpec, report: Path | None) -> Archive | None:
+    """The archive to keep and read records in: --archive, a --report DIR that is one, or results/<spec name>."""
+    from trail.experiments.archive import RUNS, Archive
+
+    if args.archive:
+        return Archive(Path(args.archive))
+    if report is not None and (report / RUNS).is_dir():
+        return Archive(report)
+    return Archive(Path("results") / spec.name) if spec.name else None
 
 
 def _check_stored(out: Path, spec: ExperimentSpec) -> None:
@@ -88,7 +125,7 @@ def _check_stored(out: Path, spec: ExperimentSpec) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from trail.experiments.spec import SpecError, build_spec, config_dirs
+    from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
 
     try:
         args = parser().parse_args(argv)
@@ -105,6 +142,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             data, dirs = _spec_data(args, out)
         spec = build_spec(data, config_dirs(dirs))
+        whole = build_spec({**data, "methods": read_spec_file(Path(args.spec))["methods"]}, config_dirs(dirs)) \
+            if args.spec and args.methods else spec  # fmt: skip
         if spec.backend != "local":
             raise UsageError(
                 f"--backend {spec.backend}: expected local (matrices run on this machine; a single run on "
@@ -117,13 +156,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from trail.experiments.report import write_report
 
+    archive = _archive(args, spec, out if args.report else None)
     if args.report:
-        print(f"wrote {write_report(spec, out)}")
+        print(f"wrote {write_report(spec, out, archive)}")
         return 0
     from trail.experiments.runner import ExperimentRunner, launch_command, plan_run
 
     try:
-        plans = [plan_run(spec, run) for run in spec.runs(out)]
+        plans = [plan_run(spec, run, archive) for run in spec.runs(out)]
     except SpecError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
@@ -134,11 +174,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     (out / SPEC_FILE).write_text(spec.to_yaml())
-    runner = ExperimentRunner(spec, out)
-    runner.say(f"{len(plans)} runs in {out}: {', '.join(spec.tasks)} x {', '.join(m.name for m in spec.methods)}"
-               f" x {len(spec.seeds)} seeds, {spec.budget} each, {spec.parallel} at a time")  # fmt: skip
+    if archive is not None and args.spec:  # the archive holds the whole matrix of the spec file
+        archive.root.mkdir(parents=True, exist_ok=True)
+        (archive.root / SPEC_FILE).write_text(whole.to_yaml())
+    runner = ExperimentRunner(spec, out, archive=archive)
+    runner.say(f"{len(plans)} runs in {out}: {', '.join(spec.tasks)} x {', '.join(m.name for m in spec.methods)},"
+               f" {spec.parallel} at a time; archive {archive.root if archive else 'none'}")  # fmt: skip
     code = runner.run(plans)
-    runner.say(f"report: {write_report(spec, out)}")
+    runner.say(f"report: {write_report(spec, out, archive)}")
     return code
 
 

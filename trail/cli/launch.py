@@ -140,7 +140,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     # torch, MuJoCo and Minari load only now, so --help, --print-config and usage errors stay fast.
     from trail.device import resolve_device
     from trail.rundir import ensure_demos, with_demo_paths
+    from trail.tasks.datasets import check_user_task
     from trail.tasks.demos import DemoError
+    from trail.tasks.gym_env import UserTaskError, is_user_task
 
     try:
         resolve_device(config.learner.device)
@@ -156,6 +158,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if config.replay.demos is not None:  # a named dataset must exist before the run dir is touched
             config = with_demo_paths(config, ensure_demos(config, run))  # absolute: resumable from any cwd
+        if is_user_task(config.env.task):  # the user's env made once, checked, and its datasets against it
+            datasets = [d for d in (config.replay.demos, config.replay.holdout_demos) if d]
+            notes += [f"gymnasium's env checker: {warning}" for warning in check_user_task(config.env, datasets)]
         # What a resume reads is checked first (reading is safe beside a live run: its files are replaced
         # atomically). Then a resume or --force on a live run is refused before anything in it changes; a new
         # run locks once `prepare` has made its directory. The lock lives as long as this process.
@@ -164,7 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         lock = run.lock() if (args.resume is not None or args.force) and run.path.is_dir() else None
         run.prepare(resume=args.resume is not None, force=args.force)
         lock = lock or run.lock()
-    except (RunDirError, DemoError) as error:
+    except (RunDirError, DemoError, UserTaskError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
     try:

@@ -18,13 +18,29 @@ import numpy as np
 
 from trail.metrics import read_metrics
 
+# What a summary keeps of each evaluator row, and of the learner rows it samples (the curves of a report).
+EVALUATION_KEYS = ("learner_step", "eval_success", "eval_return", "d_train_demos", "d_holdout_demos", "d_agent",
+                   "d_late_demos", "d_late_demos_agent_body", "late_demos_logit", "late_demos_agent_body_logit",
+                   "reliance_ratio")  # fmt: skip
+LEARNER_KEYS = ("learner_step", "actor_steps", "accuracy", "constraint_active_share", "constraint_expert_logit",
+                "constraint_agent_logit", "constraint_logit_gap", "logit_abs_max", "reward_mean", "reward_max",
+                "reward_step_max", "critic_target_clipped")  # fmt: skip
+LEARNER_POINTS = 120  # learner rows a summary keeps, evenly spaced
+CONSTRAINT_STATE = ("constraint_active_share", "constraint_logit_gap", "constraint_expert_logit",
+                    "constraint_agent_logit", "constraint_grad_norm")  # fmt: skip
+# The reward's state over the last 20% of learner rows: the n-step reward's mean and max, the largest per-step
+# reward, the share of critic target mass off the support, and (with learner.reward_clip) of rewards clipped.
+REWARD_STATE = ("reward_mean", "reward_max", "reward_step_max", "critic_target_clipped", "reward_clipped")
+
 
 @dataclasses.dataclass(frozen=True)
 class RunSummary:
-    """One run's outcome: evaluations, the D(s) gap on held-out demos and AES stops."""
+    """One run's outcome, read from its metrics once: evaluations, D, the constraint, the reward, AES stops.
+
+    Plain data only, so it is also what the experiment archive stores (trail.experiments.archive)."""
 
     path: Path
-    evaluations: int
+    evaluations: tuple[dict[str, Any], ...]  # each evaluator row's EVALUATION_KEYS
     final_success: float | None  # mean of the last 3 evaluations (of all while a run has fewer)
     best_success: float | None
     learner_step: int
@@ -41,14 +57,22 @@ class RunSummary:
     constraint_expert_logit: float | None
     constraint_agent_logit: float | None
     constraint_grad_norm: float | None
+    reward: dict[str, float | None]  # REWARD_STATE over the last rows, plus "<key>_peak": its largest row value
+    learner_curve: tuple[dict[str, Any], ...]  # up to LEARNER_POINTS learner rows' LEARNER_KEYS
     episodes: int
     early_stops: int
-    stop_steps: tuple[int, ...]
+    stop_step_counts: dict[int, int]  # AES stop step -> episodes it ended there
     complete: bool
 
+    @property
+    def stop_steps(self) -> tuple[int, ...]:
+        """Every AES stop step, in increasing order."""
+        return tuple(step for step, count in sorted(self.stop_step_counts.items()) for _ in range(count))
 
-CONSTRAINT_STATE = ("constraint_active_share", "constraint_logit_gap", "constraint_expert_logit",
-                    "constraint_agent_logit", "constraint_grad_norm")  # fmt: skip
+    def curve(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """(learner steps, values) of an evaluation figure, at the evaluations that have it."""
+        points = np.array([(e["learner_step"], e[key]) for e in self.evaluations if e.get(key) is not None], float)
+        return (points[:, 0], points[:, 1]) if len(points) else (np.zeros(0), np.zeros(0))
 
 
 def mean_std(values: Iterable[float | None]) -> tuple[float, float, int] | None:
@@ -68,16 +92,25 @@ def _tail_mean(rows: Sequence[dict[str, Any]], key: str, fraction: float = 0.2, 
     return float(np.mean(values[-count:]))
 
 
+def _peak(rows: Sequence[dict[str, Any]], key: str) -> float | None:
+    values = [float(row[key]) for row in rows if row.get(key) is not None]
+    return max(values) if values else None
+
+
+def _pick(row: dict[str, Any], keys: Sequence[str]) -> dict[str, Any]:
+    return {key: row[key] for key in keys if row.get(key) is not None}
+
+
 def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
     """A run directory's summary (every field None or 0 when it has not logged that yet)."""
     path = Path(path)
     rows = read_metrics(path / "metrics.jsonl") if (path / "metrics.jsonl").is_file() else []
-    evaluations = [row for row in rows if row.get("role") == "evaluator" and row.get("eval_success") is not None]
+    evaluations = [row for row in rows if row.get("role") == "evaluator" and row.get("eval_return") is not None]
     learner = [row for row in rows if row.get("role") == "learner"]
-    successes = [float(row["eval_success"]) for row in evaluations]
+    successes = [float(row["eval_success"]) for row in evaluations if row.get("eval_success") is not None]
     latest: dict[int, dict[str, Any]] = {}  # actor id -> its latest row
     retired = {"episodes": 0, "early_stops": 0}  # totals of actors that were restarted (counting from 0 again)
-    stop_steps: list[int] = []
+    stops: dict[int, int] = {}
     for row in rows:
         if row.get("role") != "actor":
             continue
@@ -86,11 +119,16 @@ def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
             for key in retired:
                 retired[key] += int(previous.get(key, 0))
         latest[int(row.get("actor_id", 0))] = row
-        stop_steps.extend(int(s) for s in row.get("stop_steps") or ())
+        for step in row.get("stop_steps") or ():
+            stops[int(step)] = stops.get(int(step), 0) + 1
     totals = {key: retired[key] + sum(int(row.get(key, 0)) for row in latest.values()) for key in retired}
+    sampled = [learner[i] for i in sorted({round(x) for x in np.linspace(0, len(learner) - 1, LEARNER_POINTS)})
+               ] if learner else []  # fmt: skip
+    reward = {key: _tail_mean(learner, key) for key in REWARD_STATE}
+    reward |= {f"{key}_peak": _peak(learner, key) for key in REWARD_STATE}
     return RunSummary(
         path=path,
-        evaluations=len(evaluations),
+        evaluations=tuple(_pick(row, EVALUATION_KEYS) for row in evaluations),
         final_success=float(np.mean(successes[-3:])) if successes else None,
         best_success=max(successes) if successes else None,
         learner_step=int(learner[-1].get("learner_step", 0)) if learner else 0,
@@ -101,19 +139,20 @@ def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
         accuracy=_tail_mean(learner, "accuracy"),
         constraint_accuracy=_tail_mean(learner, "constraint_accuracy"),
         **{key: _tail_mean(learner, key) for key in CONSTRAINT_STATE},
+        reward=reward,
+        learner_curve=tuple(_pick(row, LEARNER_KEYS) for row in sampled),
         episodes=totals["episodes"],
         early_stops=totals["early_stops"],
-        stop_steps=tuple(stop_steps),
+        stop_step_counts=dict(sorted(stops.items())),
         complete=complete,
     )
 
 
-def demo_score_curve(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def demo_score_curve(summary: RunSummary) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """(learner steps, mean D on training demos, mean D on held-out demos) at each evaluation, or None."""
-    rows = read_metrics(Path(path) / "metrics.jsonl") if (Path(path) / "metrics.jsonl").is_file() else []
-    points = [(float(r.get("learner_step") or 0), float(r["d_train_demos"]), float(r["d_holdout_demos"]))
-              for r in rows if r.get("role") == "evaluator" and r.get("d_train_demos") is not None
-              and r.get("d_holdout_demos") is not None]  # fmt: skip
+    points = [(float(e.get("learner_step") or 0), float(e["d_train_demos"]), float(e["d_holdout_demos"]))
+              for e in summary.evaluations if e.get("d_train_demos") is not None
+              and e.get("d_holdout_demos") is not None]  # fmt: skip
     if not points:
         return None
     steps, train, holdout = (np.array(column) for column in zip(*points, strict=True))
@@ -176,18 +215,20 @@ class Reliance:
 def appearance_reliance(path: str | Path, episodes: int = 10) -> Reliance | None:
     """How much a run's last discriminator rests on the demonstrations' appearance: each demo is replayed
     (same reset seed, same actions, so the same physics) in the agent's env, whose body looks different,
-    and both versions are scored. None when demos and agent share one appearance or nothing is saved yet.
+    and the second halves of both versions are scored. None when demos and agent share one appearance or
+    nothing is saved yet.
 
     A task-relevant D scores both alike; one that learned "dark arm" scores the replay like an agent.
     """
     import torch
 
-    from trail.config import uses_discriminator
+    from trail.config import demos_look_different, uses_discriminator
     from trail.learner.checkpoint import latest_checkpoint, load_checkpoint
     from trail.networks import discriminator_from_config
     from trail.rundir import RunDir, RunDirError
     from trail.tasks.demos import load_episodes
     from trail.tasks.factory import env_from_config
+    from trail.tasks.replays import late_frames
 
     run = RunDir(path)
     try:
@@ -196,31 +237,20 @@ def appearance_reliance(path: str | Path, episodes: int = 10) -> Reliance | None
     except (RunDirError, ValueError):
         return None
     checkpoint = latest_checkpoint(run.checkpoints)
-    demo_variant = {**config.env.variant, **config.replay.demo_variant}
-    if not uses_discriminator(config) or demo_variant == config.env.variant or checkpoint is None:
+    if not uses_discriminator(config) or not demos_look_different(config) or checkpoint is None:
         return None
     env = env_from_config(config.env, seed=0)
     discriminator = discriminator_from_config(config, env.observation_space)
     discriminator.load_state_dict(load_checkpoint(checkpoint)["learner"]["discriminator"])
     discriminator.eval()
+    try:
+        late = late_frames(env, load_episodes(demos)[:episodes])
+    finally:
+        env.close()
 
     def score(frames: dict[str, np.ndarray]) -> float:
         with torch.no_grad():
             logits = discriminator({key: torch.as_tensor(np.asarray(value)) for key, value in frames.items()})
         return float(torch.sigmoid(logits).mean())
 
-    recorded, replayed = [], []
-    chosen = load_episodes(demos)[:episodes]
-    try:
-        for episode in chosen:
-            observation, _ = env.reset(seed=episode.seed)
-            frames = [observation]
-            for action in episode.actions:
-                observation, *_ = env.step(action)
-                frames.append(observation)
-            half = len(frames) // 2
-            recorded.append(score({key: value[half:] for key, value in episode.observations.items()}))
-            replayed.append(score({key: np.stack([f[key] for f in frames[half:]]) for key in frames[0]}))
-    finally:
-        env.close()
-    return Reliance(float(np.mean(recorded)), float(np.mean(replayed)), len(chosen))
+    return Reliance(score(late.recorded), score(late.replayed), late.episodes)

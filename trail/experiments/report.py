@@ -1,40 +1,32 @@
-"""``DIR/report.md`` of an experiment: success table, learning curves, discriminator and AES analyses;
-``DIR/report.json`` holds the per-seed figures for scripts.
+"""``DIR/report.md`` of an experiment: success tables, learning curves, discriminator, constraint, reward and AES
+analyses; ``DIR/report.json`` holds the per-seed figures for scripts.
 
-Everything is read back from the run directories, so a report can be written at any time (also while
-runs are unfinished: those cells say so) and rewritten after more runs finish.
+Each run is read once, into one record (`trail.experiments.archive.RunRecord`): from its run directory where
+there is one (then, once it has finished, the record is archived), else from the experiment's archive. So a
+report can be written at any time (unfinished runs' cells say so), and rebuilt from the archive on a clone
+that never ran a thing.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import platform
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from trail.config import ConfigError, load_config, uses_discriminator
-from trail.experiments.analysis import (
-    CONSTRAINT_STATE,
-    Reliance,
-    RunSummary,
-    appearance_reliance,
-    demo_score_curve,
-    expert_progress,
-    mean_std,
-    stop_step_quantiles,
-    summarize_run,
-)
+from trail.experiments.analysis import CONSTRAINT_STATE, demo_score_curve, mean_std, stop_step_quantiles, summarize_run
+from trail.experiments.archive import Archive, RunRecord, config_digest, record_run
 from trail.experiments.spec import ExperimentSpec, MethodSpec, RunSpec
-from trail.plotting import DPI, PlotError, RunCurve, load_curve, mean_curve, plot_curves, save_png
-from trail.rundir import RunDir, RunDirError
+from trail.plotting import DPI, PlotError, SeedSeries, mean_curve, plot_method_panels, save_png
+from trail.rundir import RunDir
 
 PROGRESS_FRAMES = (1, 2, 5, 10, 20)
+Records = dict[RunSpec, RunRecord]
 
 
 def _slug(task: str) -> str:
@@ -48,6 +40,10 @@ def _cell(stats: tuple[float, float, int] | None, digits: int = 2) -> str:
     return f"{mean:.{digits}f} ± {std:.{digits}f} (n={count})"
 
 
+def _value(value: float | None, spec: str = ".3f") -> str:
+    return "–" if value is None else format(value, spec)
+
+
 def _machine() -> str:
     import torch
 
@@ -55,121 +51,173 @@ def _machine() -> str:
     return f"{platform.node() or 'this machine'}: {cores}, {platform.platform()}, torch {torch.__version__}"
 
 
-def _summaries(runs: Sequence[RunSpec]) -> dict[RunSpec, RunSummary]:
-    result = {}
-    for run in runs:
-        if RunDir(run.path).config_file.is_file():
-            end = RunDir(run.path).read_state().get("end") or {}
-            result[run] = summarize_run(run.path, complete=bool(end.get("complete")))
-    return result
+def gather(spec: ExperimentSpec, out: Path, archive: Archive | None) -> Records:
+    """Every run's record: from its run directory in `out` (archived once finished) or else from `archive`, at
+    the digest of the config the spec gives it."""
+    from trail.experiments.runner import short_of_steps
+
+    records: Records = {}
+    for run in spec.runs(out):
+        rundir = RunDir(run.path)
+        archived = archive.get(run, planned_digest(spec, run)) if archive is not None else None
+        if rundir.config_file.is_file():
+            end = rundir.read_state().get("end") or {}
+            complete = bool(end.get("complete")) and not short_of_steps(spec.budget_of(run.method), end)
+            if complete and archived is not None and archived.end == end:  # this very run, summarised once
+                records[run] = archived
+                continue
+            record = record_run(run, summarize_run(run.path, complete=complete))
+            if complete and archive is not None:
+                archive.put(record, run)
+            records[run] = record
+        elif archived is not None:
+            records[run] = archived
+    return records
 
 
-def _group(spec: ExperimentSpec, summaries: dict[RunSpec, RunSummary]) -> dict[tuple[str, str], list[RunSummary]]:
-    groups: dict[tuple[str, str], list[RunSummary]] = {}
-    for task in spec.tasks:
-        for method in spec.methods:
-            groups[(task, method.name)] = [s for r, s in summaries.items() if r.task == task and r.method == method]
-    return groups
+def planned_digest(spec: ExperimentSpec, run: RunSpec) -> str | None:
+    """The config digest `run` gets under `spec` (None when its config does not load)."""
+    try:
+        return config_digest(load_config(run.method.config, spec.run_overrides(run)))
+    except ConfigError:
+        return None
 
 
-def _success_table(spec: ExperimentSpec, groups: dict[tuple[str, str], list[RunSummary]]) -> list[str]:
+def _group(spec: ExperimentSpec, records: Records) -> dict[tuple[str, MethodSpec], list[RunRecord]]:
+    return {(task, method): [r for run, r in records.items() if run.task == task and run.method == method]
+            for task in spec.tasks for method in spec.methods}  # fmt: skip
+
+
+def _success_table(spec: ExperimentSpec, groups: dict[tuple[str, MethodSpec], list[RunRecord]]) -> list[str]:
     lines = ["| task | method | final success | best success | learner steps | actor steps | runs complete |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for (task, method), runs in groups.items():
-        steps = mean_std(r.learner_step for r in runs)
-        actor = mean_std(r.actor_steps for r in runs)
-        done = sum(r.complete for r in runs)
+        seeds = len(spec.seeds_of(method))
+        summaries = [r.summary for r in runs]
+        steps, actor = mean_std(s.learner_step for s in summaries), mean_std(s.actor_steps for s in summaries)
         if not (steps and actor):
-            lines.append(f"| {task} | {method} | – | – | – | – | 0/{len(spec.seeds)} |")
+            lines.append(f"| {task} | {method.name} | – | – | – | – | 0/{seeds} |")
             continue
         lines.append(
-            f"| {task} | {method} | {_cell(mean_std(r.final_success for r in runs))} "
-            f"| {_cell(mean_std(r.best_success for r in runs))} | {steps[0]:.0f} | {actor[0]:.0f} "
-            f"| {done}/{len(spec.seeds)} |"
+            f"| {task} | {method.name} | {_cell(mean_std(s.final_success for s in summaries))} "
+            f"| {_cell(mean_std(s.best_success for s in summaries))} | {steps[0]:.0f} | {actor[0]:.0f} "
+            f"| {sum(s.complete for s in summaries)}/{seeds} |"
         )
     return lines
 
 
-def _discriminator_table(groups: dict[tuple[str, str], list[RunSummary]]) -> list[str]:
+def _ratio(record: RunRecord) -> float | None:
+    found = record.reliance
+    return None if found is None else found.agent_body / max(found.recorded, 1e-12)
+
+
+def _seed_table(records: Records) -> list[str]:
+    """Every run on its own row: success, the reliance ratio, the reward's state."""
+    lines = ["| task | method | seed | final success | best success | learner steps | reliance ratio "
+             "| critic targets clipped (mean, peak) | largest per-step reward | complete |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for run, record in records.items():
+        s = record.summary
+        clipped = f"{_value(s.reward.get('critic_target_clipped'), '.2%')}, " \
+                  f"{_value(s.reward.get('critic_target_clipped_peak'), '.2%')}"  # fmt: skip
+        largest = _value(s.reward.get("reward_step_max_peak"), ".2f")
+        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {_value(s.final_success, '.2f')} "
+                     f"| {_value(s.best_success, '.2f')} | {s.learner_step} | {_value(_ratio(record))} | {clipped} "
+                     f"| {largest} | {'yes' if s.complete else 'no'} |")  # fmt: skip
+    return lines if len(lines) > 2 else []
+
+
+def _discriminator_table(groups: dict[tuple[str, MethodSpec], list[RunRecord]]) -> list[str]:
     lines = ["| task | method | D accuracy (expert vs agent) | D on train demos "
              "| D on held-out demos | gap (train − held-out) | D on agent frames |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
     for (task, method), runs in groups.items():
-        if not any(r.d_train is not None for r in runs):
+        summaries = [r.summary for r in runs]
+        if not any(s.d_train is not None for s in summaries):
             continue
-        gaps = [None if r.d_train is None or r.d_holdout is None else r.d_train - r.d_holdout for r in runs]
+        gaps = [None if s.d_train is None or s.d_holdout is None else s.d_train - s.d_holdout for s in summaries]
+        holdout = mean_std(s.d_holdout for s in summaries)
+        held, gap = (_cell(holdout, 3), _cell(mean_std(gaps), 3)) if holdout else ("no holdout", "no holdout")
         lines.append(
-            f"| {task} | {method} | {_cell(mean_std(r.accuracy for r in runs))} "
-            f"| {_cell(mean_std(r.d_train for r in runs), 3)} "
-            f"| {_cell(mean_std(r.d_holdout for r in runs), 3)} | {_cell(mean_std(gaps), 3)} "
-            f"| {_cell(mean_std(r.d_agent for r in runs), 4)} |"
+            f"| {task} | {method.name} | {_cell(mean_std(s.accuracy for s in summaries))} "
+            f"| {_cell(mean_std(s.d_train for s in summaries), 3)} | {held} | {gap} "
+            f"| {_cell(mean_std(s.d_agent for s in summaries), 4)} |"
         )
     return lines if len(lines) > 2 else []
 
 
-def _constraint_table(groups: dict[tuple[str, str], list[RunSummary]]) -> list[str]:
-    lines = ["| task | method | constraining-set accuracy | share of steps active | logit gap (expert − agent set) "
-             "| expert set's mean logit | agent set's mean logit | gradient norm on D |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for (task, method), runs in groups.items():
-        if not any(r.constraint_active_share is not None for r in runs):
+def _constraint_table(records: Records) -> list[str]:
+    """Each TRAIL run's constraint state over its last learner rows, beside D's logits on late demo frames."""
+    lines = ["| task | method | seed | constraining-set accuracy | share of steps active | logit gap (expert − agent "
+             "set) | expert set's mean logit | agent set's mean logit | gradient norm on D | late demo frames' "
+             "mean logit: recorded / agent body |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for run, record in records.items():
+        s = record.summary
+        if s.constraint_active_share is None:
             continue
-        cells = [mean_std(r.constraint_accuracy for r in runs), mean_std(r.constraint_active_share for r in runs),
-                 *(mean_std(getattr(r, key) for r in runs) for key in CONSTRAINT_STATE[1:])]  # fmt: skip
-        lines.append(f"| {task} | {method} | " + " | ".join(_cell(cell, 3) for cell in cells) + " |")
+        cells = [s.constraint_accuracy, *(getattr(s, key) for key in CONSTRAINT_STATE)]
+        late = [e for e in s.evaluations if e.get("late_demos_logit") is not None][-3:]
+        probe = "–" if not late else (f"{np.mean([e['late_demos_logit'] for e in late]):.2f} / "
+                                      f"{np.mean([e['late_demos_agent_body_logit'] for e in late]):.2f}")  # fmt: skip
+        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | " + " | ".join(_value(c) for c in cells)
+                     + f" | {probe} |")  # fmt: skip
     return lines if len(lines) > 2 else []
 
 
-def _reliance_table(spec: ExperimentSpec, reliance: dict[RunSpec, Reliance | None]) -> list[str]:
+def _reliance_table(records: Records) -> list[str]:
     """D on demonstrations as recorded vs replayed in the agent's body (only when the two bodies differ)."""
-    lines = ["| task | method | D on demos, as recorded | D on the same demos in the agent's body |",
-             "|---|---|---|---|"]  # fmt: skip
-    for task in spec.tasks:
-        for method in spec.methods:
-            found = [f for r, f in reliance.items() if r.task == task and r.method == method and f is not None]
-            if found:
-                recorded = _cell(mean_std(f.recorded for f in found), 3)
-                lines.append(
-                    f"| {task} | {method.name} | {recorded} | {_cell(mean_std(f.agent_body for f in found), 3)} |"
-                )
+    lines = ["| task | method | seed | D on late demo frames, as recorded | the same frames in the agent's body "
+             "| ratio |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for run, record in records.items():
+        found = record.reliance
+        if found is not None:
+            lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {found.recorded:.3f} "
+                         f"| {found.agent_body:.3f} | {_value(_ratio(record))} |")  # fmt: skip
     return lines if len(lines) > 2 else []
 
 
-def _aes_table(groups: dict[tuple[str, str], list[RunSummary]]) -> list[str]:
-    lines = ["| task | method | actor episodes | ended by AES | stop step: 25% / median / 75% | min–max |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
-    for (task, method), runs in groups.items():
-        episodes = sum(r.episodes for r in runs)
-        stops = [step for r in runs for step in r.stop_steps]
-        early = sum(r.early_stops for r in runs)
-        if not early:
+def _aes_table(records: Records) -> list[str]:
+    lines = ["| task | method | seed | actor episodes | ended by AES | stop step: 25% / median / 75% | min–max |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for run, record in records.items():
+        s = record.summary
+        if not s.early_stops:
             continue
+        stops = s.stop_steps
         quartiles = stop_step_quantiles(stops)
         spread = "–" if quartiles is None else " / ".join(f"{q:.0f}" for q in quartiles)
         extremes = f"{min(stops)}–{max(stops)}" if stops else "–"
-        lines.append(f"| {task} | {method} | {episodes} | {early / max(episodes, 1):.0%} | {spread} | {extremes} |")
+        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {s.episodes} "
+                     f"| {s.early_stops / max(s.episodes, 1):.0%} | {spread} | {extremes} |")  # fmt: skip
     return lines if len(lines) > 2 else []
 
 
-def _curves(spec: ExperimentSpec, runs: Sequence[RunSpec], out: Path) -> list[str]:
+def _series(records: Records, task: str, key: str) -> list[SeedSeries]:
+    series = []
+    for run, record in records.items():
+        steps, values = record.summary.curve(key)
+        if run.task == task and len(steps):
+            series.append(SeedSeries(run.method.name, run.seed, steps, values))
+    return series
+
+
+def _figures(spec: ExperimentSpec, records: Records, out: Path) -> list[str]:
+    """Per task: evaluation success and the reliance ratio over training, one panel a method."""
     lines = []
     for task in spec.tasks:
-        curves: list[RunCurve] = []
-        for run in runs:
-            if run.task != task:
-                continue
-            try:
-                curves.append(dataclasses.replace(load_curve(run.path, "eval_success"), label=run.method.name))
-            except (PlotError, RunDirError, ConfigError):
-                continue  # not evaluated yet
-        if curves:
-            name = f"curves-{_slug(task)}.png"
-            plot_curves(curves, out / name, metric="eval_success")
-            lines.append(f"![{task}: evaluation success]({name})")
+        for key, name, label, ylim in (("eval_success", "curves", "evaluation success", (-0.05, 1.05)),
+                                       ("reliance_ratio", "reliance", "reliance ratio (agent body / recorded)",
+                                        None)):  # fmt: skip
+            series = _series(records, task, key)
+            if series:
+                png = f"{name}-{_slug(task)}.png"
+                plot_method_panels(series, out / png, ylabel=label, title=f"{task}: {label}, seeds and their mean",
+                                   ylim=ylim)  # fmt: skip
+                lines.append(f"![{task}: {label}]({png})")
     return lines
 
 
-def _demo_scores(spec: ExperimentSpec, runs: Sequence[RunSpec], out: Path) -> list[str]:
+def _demo_scores(spec: ExperimentSpec, records: Records, out: Path) -> list[str]:
     """Figure 10: mean D(s) on training vs held-out demonstrations over training, one panel per task."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -177,8 +225,8 @@ def _demo_scores(spec: ExperimentSpec, runs: Sequence[RunSpec], out: Path) -> li
     lines = []
     for task in spec.tasks:
         by_method: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
-        for run in runs:
-            curve = demo_score_curve(run.path) if run.task == task else None
+        for run, record in records.items():
+            curve = demo_score_curve(record.summary) if run.task == task else None
             if curve is not None:
                 by_method.setdefault(run.method.name, []).append(curve)
         if not by_method:
@@ -206,22 +254,14 @@ def _demo_scores(spec: ExperimentSpec, runs: Sequence[RunSpec], out: Path) -> li
     return lines
 
 
-def _progress_table(spec: ExperimentSpec, runs: Sequence[RunSpec]) -> list[str]:
+def _progress_table(spec: ExperimentSpec, records: Records) -> list[str]:
     """The expert's progress within the first K frames, from each task's training demonstrations."""
     lines = ["| task | demos | " + " | ".join(f"approach by frame {k}" for k in PROGRESS_FRAMES)
              + " | first success (median step) |", "|---|---|" + "---|" * len(PROGRESS_FRAMES) + "---|"]  # fmt: skip
     for task in spec.tasks:
-        dataset = None
-        for run in runs:
-            if run.task == task:
-                try:
-                    dataset = RunDir(run.path).demo_paths().train
-                    break
-                except (RunDirError, OSError, ValueError):
-                    continue
-        if dataset is None:
+        progress = next((r.progress for run, r in records.items() if run.task == task and r.progress), None)
+        if progress is None:
             continue
-        progress = expert_progress(dataset, PROGRESS_FRAMES)
         at = progress.approach_at
         cells = " | ".join(f"{at[k]:.0%}" if k in at else "–" for k in PROGRESS_FRAMES)
         first = "never" if progress.first_success_step is None else f"{progress.first_success_step:.0f}"
@@ -256,54 +296,54 @@ def _method_traits(spec: ExperimentSpec, method: MethodSpec) -> tuple[str, str]:
 
 
 def _methods(spec: ExperimentSpec) -> list[str]:
-    lines = ["| method | config | overrides | discriminator | actor early stopping |", "|---|---|---|---|---|"]
+    lines = ["| method | config | overrides | budget | seeds | discriminator | actor early stopping |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
     for method in spec.methods:
         overrides = ", ".join(f"`{o}`" for o in method.overrides) or "–"
         what, stopping = _method_traits(spec, method)
-        lines.append(f"| {method.name} | `{method.config.name}` | {overrides} | {what} | {stopping} |")
+        seeds = ", ".join(map(str, spec.seeds_of(method)))
+        lines.append(f"| {method.name} | `{method.config.name}` | {overrides} | {spec.budget_of(method)} | {seeds} "
+                     f"| {what} | {stopping} |")  # fmt: skip
     return lines
 
 
-def report_figures(
-    spec: ExperimentSpec,
-    runs: Sequence[RunSpec],
-    summaries: dict[RunSpec, RunSummary],
-    reliance: dict[RunSpec, Reliance | None],
-) -> dict[str, Any]:
+def report_figures(spec: ExperimentSpec, records: Records) -> dict[str, Any]:
     """report.json's content: per task and method, each seed's `final_success` (the mean of its last 3
-    evaluations), `best_success` and `reliance_ratio` (D on demos in the agent's body / as recorded; null
-    when the bodies do not differ or there is no checkpoint yet), for every run that has started."""
+    evaluations), `best_success` and `reliance_ratio` (D on late demo frames in the agent's body / as recorded at
+    the last checkpoint; null when the bodies do not differ or there is no checkpoint yet), `evaluations` (their
+    count), `learner_step`, `complete`, and the reward's and the constraint's state, for every run there is."""
     tasks: dict[str, dict[str, Any]] = {}
     for task in spec.tasks:
         for method in spec.methods:
             seeds = []
-            for run in (r for r in runs if r.task == task and r.method == method and r in summaries):
-                summary, found = summaries[run], reliance.get(run)
-                ratio = None if found is None else found.agent_body / max(found.recorded, 1e-12)
-                seeds.append({"seed": run.seed, "final_success": summary.final_success,
-                              "best_success": summary.best_success, "reliance_ratio": ratio,
-                              "evaluations": summary.evaluations, "learner_step": summary.learner_step,
-                              "complete": summary.complete})  # fmt: skip
+            for run in (r for r in records if r.task == task and r.method == method):
+                record = records[run]
+                s = record.summary
+                seeds.append({"seed": run.seed, "final_success": s.final_success, "best_success": s.best_success,
+                              "reliance_ratio": _ratio(record), "evaluations": len(s.evaluations),
+                              "learner_step": s.learner_step, "complete": s.complete,
+                              "config_digest": record.config_digest, "reward": s.reward,
+                              "constraint": {key: getattr(s, key) for key in CONSTRAINT_STATE},
+                              "stop_step_quartiles": stop_step_quantiles(s.stop_steps)})  # fmt: skip
             tasks.setdefault(task, {})[method.name] = {"seeds": seeds}
     return {"tasks": tasks}
 
 
-def write_report(spec: ExperimentSpec, out: Path) -> Path:
-    """Write DIR/report.md (and its PNGs) and DIR/report.json from whatever the runs have logged so far;
-    returns report.md's path."""
-    runs = spec.runs(out)
-    summaries = _summaries(runs)
-    groups = _group(spec, summaries)
-    reliance = {run: appearance_reliance(run.path) for run in runs if run in summaries}
+def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None) -> Path:
+    """Write DIR/report.md (and its PNGs) and DIR/report.json from the runs in `out` and the `archive`; returns
+    report.md's path."""
+    records = gather(spec, out, archive)
+    groups = _group(spec, records)
     shared = ", ".join(f"`{o}`" for o in spec.overrides) or "–"
+    where = "" if archive is None else f" Archive: `{archive.root}`."
     parts = [
-        f"# Experiment report: {out.name}",
+        f"# Experiment report: {spec.name or out.name}",
         "",
         spec.description.strip() or "",
         "",
-        f"Written {time.strftime('%Y-%m-%d %H:%M %Z')} on {_machine()}.",
-        f"Tasks: {', '.join(spec.tasks)}; seeds: {', '.join(map(str, spec.seeds))}; budget per run: {spec.budget};"
-        f" overrides for every run: {shared}.",
+        f"Written {time.strftime('%Y-%m-%d %H:%M %Z')} on {_machine()}.{where}",
+        f"Tasks: {', '.join(spec.tasks)}; budget per run: {spec.budget} unless a method has its own; overrides for"
+        f" every run: {shared}.",
         "",
         *_methods(spec),
         "",
@@ -313,33 +353,39 @@ def write_report(spec: ExperimentSpec, out: Path) -> Path:
         "",
         *_success_table(spec, groups),
         "",
-        *_curves(spec, runs, out),
+        *_figures(spec, records, out),
     ]
     sections = [
+        ("## Every run", "Reliance ratio: D on the late frames of 10 training demos replayed in the agent's body over "
+         "D on them as recorded, at the last checkpoint. Critic targets clipped: the share of the target "
+         "distribution's mass the projection moves onto the support's ends, over the last 20% of learner rows, and "
+         "its largest row.", _seed_table(records)),
         ("## Discriminator: train vs held-out demonstrations (paper Figure 10)",
          "Accuracies are means over the last 20% of learner rows; D on demos over the last 20% of evaluations "
          "(at least 3); D on agent frames is the evaluator's episodes, the reward the agent's behaviour earns. "
          "A D that rewards the task scores held-out demos like training ones (gap near 0).",
-         [*_discriminator_table(groups), "", *_demo_scores(spec, runs, out)]),
+         [*_discriminator_table(groups), "", *_demo_scores(spec, records, out)]),
         ("## The TRAIL constraint's state",
          "Means over the last 20% of learner rows. An accuracy of ½ is no evidence on its own that the constraint "
          "binds: with both sets at one bound it reads ½, counts as violated (active on every step), and has a gap "
-         "near 0 and almost no gradient. A constraint that binds is active on part of the steps and moves D.",
-         _constraint_table(groups)),
+         "near 0 and almost no gradient. A constraint that binds is active on part of the steps and moves D. The "
+         "last column is D's mean logit on late demo frames over the last 3 evaluations.",
+         _constraint_table(records)),
         ("## Does D use the appearance?",
          "Mean D(s) of the last checkpoint on the second half of 10 training demonstrations, as recorded and "
          "replayed (same seed, same actions, so the same physics) in the agent's env, whose body looks different. "
-         "A D that rewards the task scores both alike.", _reliance_table(spec, reliance)),
-        ("## Actor early stopping", "Share of actor episodes AES ended, and the step they ended at (all seeds).",
-         _aes_table(groups)),
+         "A D that rewards the task scores both alike.", _reliance_table(records)),
+        ("## Actor early stopping", "Share of actor episodes AES ended, and the step they ended at.",
+         _aes_table(records)),
         ("## Expert progress within the first K frames",
          "Median share of the tool centre point's approach to the task's first prop made by frame K: a constraining "
-         "set of the first K frames holds this much task progress.", _progress_table(spec, runs)),
+         "set of the first K frames holds this much task progress.", _progress_table(spec, records)),
     ]  # fmt: skip
     for title, intro, body in sections:
         if any(body):
             parts += ["", title, "", intro, "", *body]
-    _write_atomically(out / "report.json", json.dumps(report_figures(spec, runs, summaries, reliance), indent=2) + "\n")
+    out.mkdir(parents=True, exist_ok=True)
+    _write_atomically(out / "report.json", json.dumps(report_figures(spec, records), indent=2) + "\n")
     path = out / "report.md"
     _write_atomically(path, "\n".join(parts).replace("\n\n\n", "\n\n") + "\n")
     return path

@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from trail.config import Config, ConfigError, load_config
+from trail.experiments.analysis import summarize_run
+from trail.experiments.archive import Archive, config_digest, record_run
 from trail.experiments.spec import Budget, ExperimentSpec, RunSpec, SpecError
 from trail.metrics import MetricsFollower
 from trail.rundir import RunDir, RunDirError
@@ -36,16 +38,20 @@ class Plan:
     config: Config
     seconds_left: float | None
     overrides: list[str]
+    archived: bool = False  # skipped because the archive holds it
 
 
-def plan_run(spec: ExperimentSpec, run: RunSpec) -> Plan:
-    """Decide from the run directory whether `run` is finished, to be resumed, or to be started (again)."""
+def plan_run(spec: ExperimentSpec, run: RunSpec, archive: Archive | None = None) -> Plan:
+    """Decide from the archive and the run directory whether `run` is finished, to be resumed, or to be started
+    (again). A run the archive holds at the same config digest is finished, wherever it ran."""
     overrides = spec.run_overrides(run)
     try:
         config = load_config(run.method.config, overrides)
     except ConfigError as error:
         raise SpecError(f"{run.label}: {error}") from None
     budget = spec.budget_of(run.method)
+    if archive is not None and archive.get(run, config_digest(config)) is not None:
+        return Plan(run, "skip", config, None, overrides, archived=True)
     rundir = RunDir(run.path)
     if not rundir.config_file.is_file():
         return Plan(run, "start", config, budget.wall_seconds, overrides)
@@ -118,8 +124,8 @@ class ExperimentRunner:
     """Executes the plans of one matrix; `run()` returns the exit code (0 all finished, 1 a run failed)."""
 
     def __init__(self, spec: ExperimentSpec, out: Path, stream: TextIO | None = None,
-                 progress_seconds: float = 60.0):  # fmt: skip
-        self.spec, self.out = spec, out
+                 progress_seconds: float = 60.0, archive: Archive | None = None):  # fmt: skip
+        self.spec, self.out, self.archive = spec, out, archive
         self.stream = stream or sys.stdout
         self.progress_seconds = progress_seconds
         self.running: list[_Running] = []
@@ -137,7 +143,10 @@ class ExperimentRunner:
         self.total, self.finished = len(plans), len(plans) - len(todo)
         for plan in plans:
             if plan.action == "skip":
-                self.say(f"{plan.run.label}: finished before, skipped")
+                where = (
+                    f"in the archive ({self.archive.path(plan.run)})" if plan.archived and self.archive else "before"
+                )
+                self.say(f"{plan.run.label}: finished {where}, skipped")
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             return self._loop(todo)
@@ -210,6 +219,10 @@ class ExperimentRunner:
         elif code == 0 and end.get("complete"):
             self.finished += 1
             outcome = f"finished in {took:.0f} s ({end.get('reason', '')})"
+            if self.archive is not None:
+                run = entry.plan.run
+                path = self.archive.put(record_run(run, summarize_run(run.path, complete=True)), run)
+                outcome += f"; archived in {path}"
         elif self.interrupts:
             outcome = f"stopped after {took:.0f} s; it resumes on the next run of this command"
         else:

@@ -20,7 +20,7 @@ import trail
 
 _UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0, "d": 86400.0}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
-_SPEC_KEYS = ("description", "tasks", "methods", "seeds", "budget", "set", "parallel", "backend")
+_SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "budget", "set", "parallel", "backend")
 # With a learner-step budget only, runs still need a wall limit: one that never binds.
 UNLIMITED_WALL_SECONDS = 365 * 86400.0
 
@@ -69,12 +69,13 @@ def parse_budget(text: str | int | float) -> Budget:
 @dataclasses.dataclass(frozen=True)
 class MethodSpec:
     """One column of the matrix: a launch config, the overrides that make this variant of it, and its own
-    budget where it differs from the matrix's (a control run longer, say)."""
+    budget and seeds where they differ from the matrix's (a control run longer, or a reference on one seed)."""
 
     name: str
     config: Path
     overrides: tuple[str, ...] = ()
     budget: Budget | None = None
+    seeds: tuple[int, ...] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,11 +102,16 @@ class ExperimentSpec:
     parallel: int = 1
     backend: str = "local"
     description: str = ""
+    name: str = ""  # names its archive, results/<name>/ (a spec file's stem by default)
 
     def runs(self, out: Path) -> list[RunSpec]:
         """Every cell, task-major, then method, then seed: the order runs start in."""
         return [RunSpec(task, method, seed, out / task / method.name / f"seed{seed}")
-                for task in self.tasks for method in self.methods for seed in self.seeds]  # fmt: skip
+                for task in self.tasks for method in self.methods for seed in self.seeds_of(method)]  # fmt: skip
+
+    def seeds_of(self, method: MethodSpec) -> tuple[int, ...]:
+        """The seeds a method runs: its own, or the matrix's."""
+        return method.seeds if method.seeds is not None else self.seeds
 
     def run_overrides(self, run: RunSpec) -> list[str]:
         """The `--set` values of one run: the spec's, the method's, then task, seed and budget."""
@@ -126,9 +132,11 @@ class ExperimentSpec:
 
         def method(m: MethodSpec) -> dict[str, Any]:
             entry: dict[str, Any] = {"config": str(m.config), "set": list(m.overrides)}
-            return entry | ({"budget": m.budget.text()} if m.budget is not None else {})
+            entry |= {"budget": m.budget.text()} if m.budget is not None else {}
+            return entry | ({"seeds": list(m.seeds)} if m.seeds is not None else {})
 
         data = {
+            "name": self.name,
             "description": self.description,
             "tasks": list(self.tasks),
             "methods": {m.name: method(m) for m in self.methods},
@@ -189,13 +197,13 @@ def _methods(value: Any, dirs: Sequence[Path]) -> tuple[MethodSpec, ...]:
             raise SpecError(f"method name {name!r}: expected letters, digits, '_', '-' or '.' (it names a folder)")
         if isinstance(entry, str):
             entry = {"config": entry}
-        if not isinstance(entry, Mapping) or set(entry) - {"config", "set", "budget"} or "config" not in entry:
-            raise SpecError(
-                f"method {name!r} = {entry!r}: expected a config name or {{config: NAME, set: [...], budget: B}}"
-            )
+        if not isinstance(entry, Mapping) or set(entry) - {"config", "set", "budget", "seeds"} or "config" not in entry:
+            raise SpecError(f"method {name!r} = {entry!r}: expected a config name or "
+                            "{config: NAME, set: [...], budget: B, seeds: N}")  # fmt: skip
         overrides = _overrides(entry.get("set", []), f"method {name!r} set")
         budget = parse_budget(entry["budget"]) if entry.get("budget") not in (None, "") else None
-        methods.append(MethodSpec(name, find_config(str(entry["config"]), dirs), overrides, budget))
+        seeds = parse_seeds(entry["seeds"]) if entry.get("seeds") is not None else None
+        methods.append(MethodSpec(name, find_config(str(entry["config"]), dirs), overrides, budget, seeds))
     return tuple(methods)
 
 
@@ -258,7 +266,16 @@ def build_spec(data: Mapping[str, Any], dirs: Sequence[Path]) -> ExperimentSpec:
         parallel=parallel,
         backend=str(backend),
         description=str(data.get("description") or ""),
+        name=_name(data.get("name")),
     )
+
+
+def _name(value: Any) -> str:
+    if value in (None, ""):
+        return ""
+    if not isinstance(value, str) or not _NAME.match(value):
+        raise SpecError(f"name = {value!r}: expected letters, digits, '_', '-' or '.' (it names the archive's folder)")
+    return value
 
 
 def read_spec_file(path: Path) -> dict[str, Any]:

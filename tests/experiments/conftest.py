@@ -1,0 +1,16 @@
+"""The experiment tests' shared demonstrations: 3 scripted jaco/reach episodes from features, recorded once."""
+
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def demos(tmp_path_factory) -> str:
+    from trail.tasks import demos
+
+    root = tmp_path_factory.mktemp("demos")
+    variant = {"observation": "features", "episode_length": 30}
+    recording = demos.record("jaco/reach", 3, variant=variant)
+    demos.write_dataset("trail/jaco-reach/expert-v0", recording.episodes, root, task="jaco/reach", variant=variant)
+    return str(root / "trail/jaco-reach/expert-v0")

@@ -1,0 +1,131 @@
+"""The experiment archive: records of finished runs, known by config digest, from which a report is rebuilt alone."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.experiments.fakes import CONFIGS, write_run
+from trail.cli.experiment import main
+from trail.config import load_config
+from trail.experiments.archive import Archive, config_digest
+from trail.experiments.report import write_report
+from trail.experiments.runner import plan_run
+from trail.experiments.spec import build_spec, config_dirs
+from trail.rundir import RunDir
+
+
+def test_the_digest_ignores_the_wall_safety_the_demo_paths_and_the_recording_but_not_what_is_measured():
+    base = load_config(CONFIGS / "gail.yaml")
+    same = load_config(CONFIGS / "gail.yaml", ["launch.max_wall_seconds=99", "replay.demos=/elsewhere/d",
+                                               "rerun.record=false"])  # fmt: skip
+    assert config_digest(same) == config_digest(base)
+    for change in ("learner.seed=1", "discriminator.learning_rate=3e-4", "launch.max_learner_steps=5",
+                   "replay.demo_episodes=5"):  # fmt: skip
+        assert config_digest(load_config(CONFIGS / "gail.yaml", [change])) != config_digest(base), change
+
+
+def _spec(**extra):
+    data = {"name": "mine", "tasks": "jaco/reach", "methods": "trail,gail_aes", "seeds": 2, "budget": "80steps",
+            **extra}  # fmt: skip
+    return build_spec(data, config_dirs())
+
+
+def _write_runs(spec, out: Path, demos: str) -> None:
+    for run in spec.runs(out):
+        final = 0.9 if run.method.name == "trail" else 0.1 * (run.seed + 1)
+        write_run(run.path, f"{run.method.name}.yaml", [0.0, 0.5, final, final], 0.1, [11, 12, 30], demos,
+                  spec.run_overrides(run))  # fmt: skip
+
+
+def _tables(report: str) -> list[str]:
+    """The report's table rows, less the line that says when and where it was written."""
+    return [line for line in report.splitlines() if line.startswith("| ")]
+
+
+def test_a_report_rebuilt_from_the_archive_alone_equals_the_one_from_the_runs(tmp_path, demos):
+    spec, archive = _spec(), Archive(tmp_path / "results" / "mine")
+    _write_runs(spec, tmp_path / "runs", demos)
+    from_runs = write_report(spec, tmp_path / "runs", archive).read_text()
+    assert sorted(p.name for p in (archive.root / "runs" / "jaco/reach" / "trail").iterdir()) == [
+        "seed0.json", "seed1.json"]  # fmt: skip
+    record = json.loads(archive.path(spec.runs(tmp_path)[0]).read_text())
+    assert record["summary"]["final_success"] == pytest.approx((0.5 + 0.9 + 0.9) / 3)
+    assert record["end"]["learner_step"] == 80 and len(record["summary"]["evaluations"]) == 4
+    assert record["config_digest"] == config_digest(RunDir(spec.runs(tmp_path / "runs")[0].path).read_config())
+    # A clone with the archive and nothing else: the same tables and figures.
+    from_archive = write_report(spec, archive.root, archive).read_text()
+    assert _tables(from_archive) == _tables(from_runs) and len(_tables(from_runs)) > 10
+    assert (archive.root / "curves-jaco-reach.png").is_file()
+    figures = json.loads((archive.root / "report.json").read_text())
+    seeds = figures["tasks"]["jaco/reach"]["gail_aes"]["seeds"]
+    assert [s["final_success"] for s in seeds] == pytest.approx([(0.5 + 0.2) / 3, (0.5 + 0.4) / 3])
+
+
+def test_a_record_at_another_digest_is_not_used(tmp_path, demos):
+    spec, archive = _spec(), Archive(tmp_path / "archive")
+    _write_runs(spec, tmp_path / "runs", demos)
+    write_report(spec, tmp_path / "runs", archive)
+    changed = _spec(set=["learner.batch_size=64"])
+    report = write_report(changed, tmp_path / "elsewhere", archive).read_text()
+    assert "| jaco/reach | trail | – | – | – | – | 0/2 |" in report
+
+
+def test_a_run_the_archive_holds_is_skipped_wherever_it_ran_and_a_changed_one_is_not(tmp_path, demos):
+    spec, archive = _spec(), Archive(tmp_path / "archive")
+    _write_runs(spec, tmp_path / "runs", demos)
+    write_report(spec, tmp_path / "runs", archive)
+    plans = [plan_run(spec, run, archive) for run in spec.runs(tmp_path / "fresh")]
+    assert [(p.action, p.archived) for p in plans] == [("skip", True)] * 4
+    changed = _spec(set=["learner.batch_size=64"])
+    assert {plan_run(changed, run, archive).action for run in changed.runs(tmp_path / "fresh")} == {"start"}
+
+
+def test_a_run_its_wall_safety_stopped_short_of_its_steps_starts_again(tmp_path, demos):
+    spec = _spec(budget="100steps,1h")
+    run = spec.runs(tmp_path)[0]
+    write_run(run.path, "trail.yaml", [0.0, 0.5, 0.9, 0.9], 0.1, [11], demos, spec.run_overrides(run))
+    state = RunDir(run.path).read_state()
+    RunDir(run.path).write_state({**state, "end": {**state["end"], "reason": "reached launch.max_wall_seconds = 3600"}})
+    assert plan_run(spec, run).action == "start"  # 80 of 100 steps: incomplete, not reported with fewer
+    assert plan_run(_spec(budget="80steps,1h"), run).action == "skip"
+
+
+def test_report_on_an_archive_directory_rebuilds_it(tmp_path, demos, capsys, monkeypatch):
+    spec = _spec()
+    _write_runs(spec, tmp_path / "runs", demos)
+    root = tmp_path / "results" / "mine"
+    write_report(spec, tmp_path / "runs", Archive(root))
+    (root / "experiment.yaml").write_text(spec.to_yaml())
+    monkeypatch.chdir(tmp_path / "runs")  # no results/ here: the archive is the --report directory itself
+    assert main(["--report", str(root)]) == 0
+    assert capsys.readouterr().out == f"wrote {root / 'report.md'}\n"
+    assert "| jaco/reach | trail | 0.77 ± 0.00 (n=2) |" in (root / "report.md").read_text()
+
+
+def test_a_spec_method_may_have_its_own_budget_and_seeds(tmp_path):
+    spec = build_spec({"tasks": "jaco/reach", "seeds": 2, "budget": "40000steps,30m", "methods": {
+        "long": {"config": "gail_aes", "budget": "60000steps,50m"}, "once": {"config": "bc", "seeds": 1},
+        "plain": "gail"}}, config_dirs())  # fmt: skip
+    runs = spec.runs(tmp_path)
+    assert [(r.method.name, r.seed) for r in runs] == [("long", 0), ("long", 1), ("once", 0), ("plain", 0),
+                                                      ("plain", 1)]  # fmt: skip
+    assert "launch.max_learner_steps=60000" in spec.run_overrides(runs[0])
+    assert "launch.max_learner_steps=40000" in spec.run_overrides(runs[2])
+    again = build_spec(__import__("yaml").safe_load(spec.to_yaml()), config_dirs())
+    assert again.methods == spec.methods and again.budget == spec.budget
+
+
+def test_methods_with_a_spec_pick_a_part_of_its_matrix(tmp_path, capsys):
+    spec = CONFIGS / "experiments" / "diagnostic_calibration.yaml"
+    assert main(["--spec", str(spec), "--methods", "gail_aes_clean", "--out", str(tmp_path), "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines] == [
+        "jaco/reach gail_aes_clean seed0",
+        "jaco/reach gail_aes_clean seed1",
+    ]
+    assert all("launch.max_learner_steps=60000" in line for line in lines)
+    assert main(["--spec", str(spec), "--methods", "nope", "--out", str(tmp_path), "--dry-run"]) == 2
+    assert "expected names of" in capsys.readouterr().err
