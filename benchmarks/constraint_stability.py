@@ -19,16 +19,18 @@ from trail.learner.diagnostics import spurious_feature_run
 
 # Every TRAIL variant states its whole constraint on top of the paper's literal form.
 _LITERAL = {"constraint_loss": "reversed", "constraint_rule": "accuracy", "logit_bound": None, "logit_penalty": 0.0}
-_DEFAULT = {"constraint_rule": "score_gap", "logit_penalty": 1e-3}
 _TRAIL_VARIANTS: dict[str, dict] = {
     "trail reversed (paper)": {},
-    "trail reversed + logit_bound 10 (earlier default)": {"logit_bound": 10.0},
+    "trail reversed + logit_bound 10 (default until 12-16)": {"logit_bound": 10.0},
     "trail flipped_labels": {"constraint_loss": "flipped_labels"},
     "trail flipped_labels + logit_bound 10": {"constraint_loss": "flipped_labels", "logit_bound": 10.0},
     "trail flipped_labels + gradient_penalty 1": {"constraint_loss": "flipped_labels", "gradient_penalty": 1.0},
-    "trail reversed + logit_penalty 1e-3": {"logit_penalty": 1e-3},
+    "trail reversed + logit_penalty 1e-3 (default)": {"logit_penalty": 1e-3},
     "trail reversed, score_gap rule + logit_bound 10": {"constraint_rule": "score_gap", "logit_bound": 10.0},
-    "trail reversed, score_gap rule + logit_penalty 1e-3 (default)": _DEFAULT,
+    "trail reversed, score_gap rule + logit_penalty 1e-3 (until 12-21)": {
+        "constraint_rule": "score_gap",
+        "logit_penalty": 1e-3,
+    },
 }
 VARIANTS: dict[str, dict] = {
     # GAIL as the experiments run it (configs/gail.yaml): the same discriminator defaults as every method.
@@ -48,6 +50,7 @@ def config_for(variant: dict):
             "critic_hidden_sizes": [64, 64],
             "v_min": -10.0,
             "v_max": 10.0,
+            "reward_clip": "none",  # the reward column shows what D pays, not what that small support holds
         },
         "discriminator": {"learning_rate": 1e-3, "augment": {"enabled": False}},
         "replay": {"constraint_batch_size": 16},

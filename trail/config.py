@@ -141,10 +141,12 @@ class LearnerConfig(_Section):
     v_min: float = -50.0
     v_max: float = 150.0
     num_atoms: int = Field(default=21, ge=2)
-    # none: rewards as the method gives them; support: every method's per-step reward clipped into
-    # [v_min, v_max] * (1 - discount), so no discounted return leaves the critic's support (a discriminator's
-    # reward softplus(logit) has no upper bound; the learner logs critic_target_clipped, the share it clips).
-    reward_clip: Literal["none", "support"] = "none"
+    # support: every method's per-step reward clipped into [v_min, v_max] * (1 - discount), so no discounted return
+    # leaves the critic's support; none: rewards as the method gives them. A discriminator's reward softplus(logit)
+    # has no upper bound: without the clip, TRAIL-Random on the features diagnostic had 9.5% of its critic targets'
+    # mass off the support over 15k steps (peak 28%, per-step rewards up to 110; docs/results.md). The learner
+    # logs critic_target_clipped (that share) and reward_clipped (the rewards the clip changed).
+    reward_clip: Literal["none", "support"] = "support"
     target_update_period: int = Field(default=100, gt=0)
     encoder_channels: tuple[int, int, int] = (16, 32, 32)
     policy_hidden_sizes: tuple[int, ...] = (300, 200)

@@ -14,14 +14,14 @@ methods:
   gail_aes_clean:
     config: gail_aes.yaml
     set: [env.variant.appearance=null, replay.demo_variant.appearance=null, "discriminator.feature_keys=[prop_offsets]"]
-    budget: 60000steps,50m
+    budget: 60000steps,2h
   gail_aes_colour_only:
     config: gail_aes.yaml
     set: ["discriminator.feature_keys=[body_appearance]"]
   bc: {config: bc.yaml, seeds: 1}
   oracle: {config: oracle.yaml, seeds: 1}
 seeds: 2
-budget: 60000steps,50m  # B, once the positive control has fixed it
+budget: 60000steps,2h  # B, once the positive control has fixed it (the wall limit: over twice the expected time)
 set:
   env: {observation: features, episode_length: 50, variant: {appearance: agent}}
   replay: {demo_variant: {appearance: expert}, demo_episodes: 5, holdout_episodes: 25, n_step: 5, min_size: 1000}

@@ -13,6 +13,7 @@ from trail.cli.dashboard import main as dashboard_main
 from trail.cli.demos import main as demos_main
 from trail.cli.eval import main as eval_main
 from trail.cli.experiment import main as experiment_main
+from trail.cli.export import main as export_main
 from trail.cli.launch import main as launch_main
 from trail.cli.plot import main as plot_main
 from trail.config import validate_config
@@ -32,6 +33,7 @@ COMMANDS: dict[str, Callable[[Sequence[str]], int]] = {
     "trail-plot": plot_main,
     "trail-dashboard": dashboard_main,
     "trail-experiment": experiment_main,
+    "trail-export": export_main,
 }
 LOCK_PID = "4242\n"  # the pid a stopped run's .lock still names
 
@@ -125,6 +127,33 @@ CASES = [
     ("trail-experiment", ["--spec", SPEC, "--parallel", "0", "--out", "{tmp}/x"], "parallel", None),
     ("trail-experiment", ["--spec", SPEC, "--tasks", "jaco/lfit", "--out", "{tmp}/x"], "'jaco/lfit'", None),
     ("trail-experiment", ["--report", "{run}"], "--report", None),
+    ("trail-experiment", ["--spec", SPEC, "--methods", "nope", "--out", "{tmp}/x"], "--methods nope", None),
+    # trail-launch: a user's env
+    (
+        "trail-launch",
+        ["--set", "env.task=gym:NoSuchEnv-v0", "--set", "replay.demos={tmp}/d", "--run-dir", "{tmp}/new"],
+        "'NoSuchEnv-v0' is not a registered gymnasium id",
+        None,
+    ),
+    (
+        "trail-launch",
+        ["--set", "env.task=entry:no_such_module:make", "--set", "replay.demos={tmp}/d", "--run-dir", "{tmp}/new"],
+        "'no_such_module' does not import",
+        None,
+    ),
+    ("trail-launch", ["--set", "env.task=gym:Pendulum-v1", "--run-dir", "{tmp}/new"], "no scripted expert", None),
+    # trail-export
+    ("trail-export", ["--run-dir", "{run}", "--out", "{tmp}/policy.zip"], "policy.zip", None),
+    ("trail-export", ["--run-dir", "{run}", "--out", "{tmp}/notes.txt"], "notes.txt", None),
+    ("trail-export", ["--run-dir", "{tmp}/nothing", "--out", "{tmp}/p.pt"], "nothing", None),
+    ("trail-export", ["--run-dir", "{run}", "--out", "{tmp}/no/dir/p.pt"], "does not exist", None),
+    ("trail-export", ["--run-dir", "{run}", "--checkpoint", "15", "--out", "{tmp}/p.pt"], "kept: 10, 20", None),
+    (
+        "trail-export",
+        ["--run-dir", "{run}", "--checkpoint", "{tmp}/notes.txt", "--out", "{tmp}/p.pt"],
+        "notes.txt",
+        None,
+    ),
 ]
 
 

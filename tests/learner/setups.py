@@ -23,6 +23,9 @@ def small_config(method: str = "gail", **sections: dict) -> Config:
             "critic_hidden_sizes": [64, 64],
             "v_min": -10.0,
             "v_max": 10.0,
+            # That support at discount 0.99 holds per-step rewards up to 0.1: these tests check rewards as each
+            # method makes them (tests/learner/test_learner.py tests the support clip on its own).
+            "reward_clip": "none",
         },
         "discriminator": {"encoder_channels": [8, 16, 16], "input_size": 24, "learning_rate": 1e-3},
         "replay": {"constraint_batch_size": 8},
