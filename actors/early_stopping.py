@@ -10,7 +10,7 @@ from __future__ import annotations
 import bisect
 from typing import Protocol
 
-from trail.config import ActorConfig
+from trail.sections import ActorConfig
 
 
 class EarlyStopping(Protocol):

@@ -55,9 +55,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from trail.config import ReplayConfig
 from trail.replay import LocalReplay, episode_chunks, index, sampler, storage, sum_tree
 from trail.replay.sampler import ReplaySampler
+from trail.sections import ReplayConfig
 
 PIXELS = "pixels_front"
 IMAGE = (64, 64, 3)

@@ -1,6 +1,6 @@
 # The paper's setting every method config overlays (`base: base.yaml`): jaco/lift from 64x64 pixels,
 # 200-step episodes, 100 scripted-expert demonstrations (+25 held out), D4PG with the paper's Table 3
-# values. Every key not set here keeps the default documented in trail/config.py.
+# values. Every key not set here keeps the default documented in trail/sections.py.
 env:
   task: jaco/lift
   observation: pixels

@@ -2,7 +2,7 @@
 # the episode (replay.constraint_frames unset: 10 of the paper's 200 steps, 2 of a 50-step episode), and actor
 # early stopping by the discriminator's score.
 #
-# The constraint as applied (discriminator.* defaults, trail/config.py): the paper's reversed cross-entropy on the
+# The constraint as applied (discriminator.* defaults, trail/sections.py): the paper's reversed cross-entropy on the
 # constraining sets, on while their balanced accuracy is >= 1/2 (the paper's rule), with D's logits held finite by
 # a penalty 1e-3 * sum(logit^2) / (the batch's rows) (logit_penalty), the same per row in GAIL. It won the
 # pre-registered sweep of docs/learner.md (results/constraint-sweep/, rebuilt by

@@ -13,9 +13,9 @@ from torch import Tensor
 
 from trail import losses
 from trail.augment import augment_cameras
-from trail.config import DiscriminatorConfig
 from trail.device import autocast
 from trail.networks import Discriminator
+from trail.sections import DiscriminatorConfig
 
 Observation = Mapping[str, Tensor]
 

@@ -20,10 +20,10 @@ from typing import Any, Protocol, runtime_checkable
 import gymnasium as gym
 import numpy as np
 
-from trail.config import ReplayConfig
 from trail.replay.rate import SampleToInsertRatio
 from trail.replay.sampler import ReplayError, ReplaySampler, SampledBatch, SampleKeys
 from trail.replay.storage import Chunk, EpisodeStorage, StorageHandle, slot_fields
+from trail.sections import ReplayConfig
 
 TABLES = ("agent", "random_expert", "random_agent")  # shared tables actors write; demos live with the learner
 

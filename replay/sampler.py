@@ -21,9 +21,9 @@ import numpy as np
 import torch
 
 from trail.batch import Batch
-from trail.config import ReplayConfig
 from trail.replay.index import BOOTSTRAP, NEXT, READY_POSITION, TableIndex
 from trail.replay.storage import EpisodeStorage
+from trail.sections import ReplayConfig
 
 AGENT, DEMO = 0, 1
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from trail.config import EnvConfig
+from trail.sections import EnvConfig
 from trail.tasks.demos import DemoError, Episode, load_episodes, read_storage
 from trail.tasks.factory import env_from_config
 from trail.tasks.gym_env import GYM, UserTaskError, checker_warnings, is_user_task

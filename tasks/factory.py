@@ -6,7 +6,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from trail.config import EnvConfig
+from trail.sections import EnvConfig
 from trail.tasks.gym_env import is_user_task, make_user_env
 from trail.tasks.registry import make
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from trail.augment import augment_cameras
-from trail.config import AugmentConfig
+from trail.sections import AugmentConfig
 
 _OFF: dict[str, Any] = dict(
     brightness=0.0,

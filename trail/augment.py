@@ -11,7 +11,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from trail.config import AugmentConfig
+from trail.sections import AugmentConfig
 
 _GREY_WEIGHTS = (0.299, 0.587, 0.114)
 

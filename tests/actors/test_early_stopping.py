@@ -11,7 +11,7 @@ from trail.actors.early_stopping import (
     NoEarlyStopping,
     early_stopping,
 )
-from trail.config import ActorConfig
+from trail.sections import ActorConfig
 
 
 def brute_force_stop_step(scores: np.ndarray, patience: int) -> int | None:

@@ -22,12 +22,13 @@ from trail.actors.evaluator import (
     run_episode,
     score_frames,
 )
-from trail.config import RerunConfig, validate_config
+from trail.config import validate_config
 from trail.learner.learner import Learner
 from trail.media import EVAL_EPISODE, load_media, save_media
 from trail.metrics import read_metrics
 from trail.params import SharedParameters
 from trail.rundir import RunDir, demo_variant
+from trail.sections import RerunConfig
 from trail.tasks import demos
 from trail.tasks.factory import env_from_config
 

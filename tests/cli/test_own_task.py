@@ -208,3 +208,13 @@ def test_the_onnx_export_acts_as_the_live_policy_in_onnxruntime(trained, demos, 
     live, exported, sidecar = _live_and_exported(trained[0], demos, tmp_path, "policy.onnx")
     np.testing.assert_allclose(exported, live, atol=1e-5)
     assert sidecar["kind"] == "onnx"
+
+
+def test_trail_eval_steps_the_users_env_and_writes_its_video(trained, tmp_path):
+    run = trained[0]
+    video = tmp_path / "reacher.mp4"
+    done = subprocess.run([sys.executable, "-m", "trail.cli.eval", "--run-dir", str(run), "--episodes", "2",
+                           "--video", str(video)], cwd=ROOT, capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert "fresh seeds" in done.stdout and video.stat().st_size > 1000
+    assert "holdout seeds: skipped (the run has no holdout demonstrations)" in done.stdout

@@ -71,6 +71,9 @@ def test_the_report_tables_mean_and_std_over_seeds_with_figures(tmp_path, demos)
     quartiles = " / ".join(f"{q:.0f}" for q in np.percentile([10, 11, 12, 40], [25, 50, 75]))
     assert f"| jaco/reach | trail | 1 | 7 | 57% | {quartiles} | 10–40 |" in report  # 4 of 7 episodes ended by AES
     assert "| jaco/reach | 3 |" in report  # the expert progress row, from the runs' demos
+    [trail_row] = [line for line in report.splitlines() if line.startswith("| trail | `trail.yaml`")]
+    [gail_row] = [line for line in report.splitlines() if line.startswith("| gail_aes | `gail_aes.yaml`")]
+    assert "first K = 10 frames" in trail_row and "K =" not in gail_row  # K only where early frames apply
     for name in ("curves-jaco-reach.png", "demo-scores-jaco-reach.png"):
         assert f"]({name})" in report
         with Image.open(tmp_path / name) as image:

@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from trail.config import load_config
 from trail.experiments.spec import (
     UNLIMITED_WALL_SECONDS,
     Budget,
@@ -124,3 +125,30 @@ def test_every_committed_experiment_spec_builds():
     for file in files:
         spec = build_spec(read_spec_file(file), config_dirs([file.parent, file.parent.parent]))
         assert spec.runs(Path("/tmp/x")), file
+
+
+def _diagnostic(name: str):
+    path = CONFIGS / "experiments" / f"{name}.yaml"
+    spec = build_spec({**read_spec_file(path), "name": name}, config_dirs([path.parent, path.parent.parent]))
+    return {run.method.name: load_config(run.method.config, spec.run_overrides(run)) for run in spec.runs(Path("/x"))}
+
+
+def test_the_diagnostics_controls_and_arms_differ_only_where_they_should():
+    calibration, matrix = _diagnostic("diagnostic_calibration"), _diagnostic("diagnostic_features")
+    # The negative control is GAIL+AES at GAIL's own reward scale whose D can read nothing but the colour.
+    negative = calibration["gail_aes_colour_only"]
+    assert negative.learner.method == "gail" and negative.actor.early_stopping == "adaptive"
+    assert negative.discriminator.feature_keys == ("body_appearance",) and negative.learner.reward_clip == "support"
+    assert negative.replay.demo_variant != negative.env.variant  # the bodies differ, so the colour is there
+    positive = calibration["gail_aes_clean"]
+    assert positive.env.variant.get("appearance") is None and positive.discriminator.feature_keys == ("prop_offsets",)
+    # GAIL+AES and TRAIL differ only in the constraining sets: the same D, regulariser, reward rule, budget, demos.
+    for name in ("trail_random", "trail_early"):
+        trail, gail_aes = matrix[name].model_dump(), matrix["gail_aes"].model_dump()
+        for section in ("env", "discriminator", "actor", "eval"):
+            assert trail[section] == gail_aes[section], (name, section)
+        assert {k: v for k, v in trail["learner"].items() if k != "method"} == {
+            k: v for k, v in gail_aes["learner"].items() if k != "method"}  # fmt: skip
+        assert trail["launch"]["max_learner_steps"] == gail_aes["launch"]["max_learner_steps"]
+    assert matrix["trail_early"].replay.constraint_frames == 2  # 5% of the 50 steps
+    assert matrix["trail_random"].replay.constraint_source == "random"

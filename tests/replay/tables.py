@@ -10,8 +10,8 @@ import types
 import gymnasium as gym
 import numpy as np
 
-from trail.config import ReplayConfig
 from trail.replay import LocalReplay, episode_chunks
+from trail.sections import ReplayConfig
 
 SPACE = gym.spaces.Dict(
     {

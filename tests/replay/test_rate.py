@@ -9,9 +9,9 @@ import time
 import pytest
 
 from tests.replay.tables import ACTIONS, SPACE, episode
-from trail.config import ReplayConfig
 from trail.replay import LocalReplay, ReplayError, episode_chunks
 from trail.replay.rate import SampleToInsertRatio
+from trail.sections import ReplayConfig
 
 
 def test_the_rule_keeps_the_difference_within_the_error_band():

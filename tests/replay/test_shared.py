@@ -15,8 +15,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from trail.config import ReplayConfig
 from trail.replay import LocalReplay, episode_chunks
+from trail.sections import ReplayConfig
 
 SHAPE = (16, 16, 3)
 SPACE = gym.spaces.Dict(
@@ -107,7 +107,7 @@ _OWNER = textwrap.dedent(
     """
     import sys, time
     import gymnasium as gym, numpy as np
-    from trail.config import ReplayConfig
+    from trail.sections import ReplayConfig
     from trail.replay import LocalReplay
     space = gym.spaces.Dict({"pixels_front": gym.spaces.Box(0, 255, (8, 8, 3), np.uint8)})
     replay = LocalReplay.create(ReplayConfig(capacity=64), space, gym.spaces.Box(-1, 1, (2,), np.float32),

@@ -15,7 +15,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from trail.cli import demos as cli
-from trail.tasks import demos, make
+from trail.tasks import demos, make, merging
 
 TASK = "jaco/lift"
 VARIANT = {"episode_length": 100}  # the lift expert succeeds well within 100 steps; keeps the file fast
@@ -217,7 +217,7 @@ def test_merge_keeps_every_episode_in_order_with_its_seed(
 ) -> None:
     teleop = [recording.episodes[2], recording.episodes[0]]
     demos.write_dataset(TELEOP_ID, teleop, tmp_path, task=TASK, variant=VARIANT, algorithm="trail.teleop")
-    path = demos.merge_datasets([root / TRAIN_ID, TELEOP_ID], MIXED_ID, tmp_path)
+    path = merging.merge_datasets([root / TRAIN_ID, TELEOP_ID], MIXED_ID, tmp_path)
     assert path == tmp_path / MIXED_ID and _hidden(tmp_path) == []
     merged = demos.load_episodes(MIXED_ID, tmp_path)
     assert [e.seed for e in merged] == [0, 1, 2, 2, 0]
@@ -244,7 +244,7 @@ def test_merge_refuses_another_task_or_variant_and_writes_nothing(
 ) -> None:
     other = _copy(root, tmp_path / "other", **changed)
     with pytest.raises(demos.DemoError) as error:
-        demos.merge_datasets([TRAIN_ID, other], MIXED_ID, root)
+        merging.merge_datasets([TRAIN_ID, other], MIXED_ID, root)
     message = str(error.value)
     assert str(other) in message and shown in message and TASK in message and "\n" not in message
     assert not (root / MIXED_ID).exists() and _hidden(root) == []
@@ -253,7 +253,7 @@ def test_merge_refuses_another_task_or_variant_and_writes_nothing(
 def test_merge_takes_a_variant_that_spells_out_the_env_defaults(root: Path, tmp_path: Path) -> None:
     """trail-launch records its demos with image_size, observation and episode_length written out."""
     spelt = _copy(root, tmp_path / "spelt", trail_variant={**VARIANT, "image_size": 64, "observation": "pixels"})
-    demos.merge_datasets([root / TRAIN_ID, spelt], MIXED_ID, tmp_path)
+    merging.merge_datasets([root / TRAIN_ID, spelt], MIXED_ID, tmp_path)
     assert demos.count_episodes(MIXED_ID, tmp_path) == 2 * demos.count_episodes(TRAIN_ID, root)
 
 
@@ -268,7 +268,7 @@ def test_merge_takes_a_variant_that_spells_out_the_env_defaults(root: Path, tmp_
 )
 def test_merge_refuses_bad_sources_and_ids(root: Path, sources: list[str], dataset_id: str, match: str) -> None:
     with pytest.raises(demos.DemoError, match=match) as error:
-        demos.merge_datasets(sources, dataset_id, root)
+        merging.merge_datasets(sources, dataset_id, root)
     assert "\n" not in str(error.value) and _hidden(root) == []
 
 
@@ -276,9 +276,9 @@ def test_merge_refuses_an_existing_target_unless_forced_even_onto_a_source(root:
     _copy(root, tmp_path)
     before = (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes()
     with pytest.raises(demos.DemoError, match="--force"):
-        demos.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path)
+        merging.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path)
     assert (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes() == before
-    demos.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path, force=True)
+    merging.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path, force=True)
     assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [0, 1, 2, 0, 1, 2]
     assert demos.count_episodes(TRAIN_ID, tmp_path) == 6 and _hidden(tmp_path) == []
     metadata = json.loads((tmp_path / TRAIN_ID / "data" / "metadata.json").read_text())

@@ -141,11 +141,12 @@ def _preview(task: str, variant: dict[str, Any], path: str) -> int:
 def _merge(sources: Sequence[str], dataset_id: str, out: str | None, force: bool) -> int:
     """Merge `sources` into `dataset_id` under `out`; every refusal is one line and exit code 2."""
     from trail.tasks import demos
+    from trail.tasks.merging import merge_datasets
 
     root = demos.datasets_root(out)
     try:
         counts = [demos.count_episodes(source, root) for source in sources]
-        demos.merge_datasets(sources, dataset_id, root, force=force)
+        merge_datasets(sources, dataset_id, root, force=force)
     except demos.DemoError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
