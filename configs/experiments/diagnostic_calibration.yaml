@@ -21,7 +21,7 @@ methods:
   bc: {config: bc.yaml, seeds: 1}
   oracle: {config: oracle.yaml, seeds: 1}
 seeds: 2
-budget: 60000steps,2h  # B, once the positive control has fixed it (the wall limit: over twice the expected time)
+budget: 40000steps,90m  # B: the calibration's positive control fixed it (docs/results.md); wall: a safety
 set:
   env: {observation: features, episode_length: 50, variant: {appearance: agent}}
   replay: {demo_variant: {appearance: expert}, demo_episodes: 5, holdout_episodes: 25, n_step: 5, min_size: 1000}

@@ -10,7 +10,7 @@ methods:
   trail_early: trail.yaml
   gail_aes: gail_aes.yaml
 seeds: 1
-budget: 60000steps,4h  # B, as the calibration fixes it (the wall limit: over twice the expected time)
+budget: 40000steps,4h  # B: the calibration's positive control fixed it (docs/results.md); wall: a safety
 set:
   env: {observation: features+pixels, image_size: 24, episode_length: 50, variant: {appearance: agent}}
   replay: {demo_variant: {appearance: expert}, demo_episodes: 5, holdout_episodes: 25, n_step: 5, min_size: 1000}

@@ -118,6 +118,7 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
     assert left_in_shm(before) == set()  # replay and parameter segments, semaphores: all unlinked
 
 
+@pytest.mark.slow  # in .ci/run's slow step: the fast suite stays under 10 min on 2 cores
 def test_a_dead_learner_stops_the_run_and_says_why(tmp_path):
     run, before = tmp_path / "run", shm_entries()
     process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")

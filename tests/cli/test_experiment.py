@@ -55,6 +55,7 @@ def test_usage_errors_are_one_line_and_leave_the_directory_alone(tmp_path, capsy
     ]
 
 
+@pytest.mark.slow  # in .ci/run's slow step: the fast suite stays under 10 min on 2 cores
 def test_a_matrix_cell_runs_resumes_after_ctrl_c_is_skipped_when_done_and_is_reported(tmp_path):
     spec, out = write_spec(tmp_path / "spec.yaml"), tmp_path / "exp"
     run = out / "jaco" / "lift" / "trail" / "seed0"

@@ -32,6 +32,7 @@ def _learner_steps(run: Path) -> int:
                default=0)  # fmt: skip
 
 
+@pytest.mark.slow  # in .ci/run's slow step: the fast suite stays under 10 min on 2 cores
 def test_relative_out_run_dir_and_demos_work_from_any_working_directory(tmp_path: Path) -> None:
     cwd = tmp_path / "work"
     cwd.mkdir()

@@ -123,6 +123,7 @@ def test_a_gym_env_and_a_minari_dataset_train_checkpoint_and_resume(trained):
     assert "episode_length: 50" in config and "constraint_frames: 2" in config  # Reacher's own 50 steps
 
 
+@pytest.mark.slow  # in .ci/run's slow step: the fast suite stays under 10 min on 2 cores
 def test_an_entry_point_factory_in_a_test_module_trains_too(demos, tmp_path):
     run = tmp_path / "run"
     done = launch("--config", CI, "--run-dir", str(run), *_sets("entry:tests.cli.test_own_task:make_reacher", demos,
@@ -216,5 +217,5 @@ def test_trail_eval_steps_the_users_env_and_writes_its_video(trained, tmp_path):
     done = subprocess.run([sys.executable, "-m", "trail.cli.eval", "--run-dir", str(run), "--episodes", "2",
                            "--video", str(video)], cwd=ROOT, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    assert "fresh seeds" in done.stdout and video.stat().st_size > 1000
+    assert "fresh seeds: no success signal (2 episodes)" in done.stdout and video.stat().st_size > 1000
     assert "holdout seeds: skipped (the run has no holdout demonstrations)" in done.stdout

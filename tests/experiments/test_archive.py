@@ -120,12 +120,13 @@ def test_a_spec_method_may_have_its_own_budget_and_seeds(tmp_path):
 
 def test_methods_with_a_spec_pick_a_part_of_its_matrix(tmp_path, capsys):
     spec = CONFIGS / "experiments" / "diagnostic_calibration.yaml"
-    assert main(["--spec", str(spec), "--methods", "gail_aes_clean", "--out", str(tmp_path), "--dry-run"]) == 0
+    args = ["--spec", str(spec), "--out", str(tmp_path), "--archive", str(tmp_path / "archive"), "--dry-run"]
+    assert main([*args, "--methods", "gail_aes_clean"]) == 0  # an empty archive: the repository's holds these
     lines = capsys.readouterr().out.splitlines()
     assert [line.split(":")[0] for line in lines] == [
         "jaco/reach gail_aes_clean seed0",
         "jaco/reach gail_aes_clean seed1",
     ]
     assert all("launch.max_learner_steps=60000" in line for line in lines)
-    assert main(["--spec", str(spec), "--methods", "nope", "--out", str(tmp_path), "--dry-run"]) == 2
+    assert main([*args, "--methods", "nope"]) == 2
     assert "expected names of" in capsys.readouterr().err

@@ -225,6 +225,7 @@ def test_default_trail_keeps_finite_logits_and_its_constraint_binds_outside_the_
     assert trivial["mean_accuracy_gap"] < 0.05  # accuracy ~1/2 all along: the trivial state, not a binding one
 
 
+@pytest.mark.slow  # in .ci/run's slow step: the fast suite stays under 10 min on 2 cores
 def test_flipped_labels_trail_stays_bounded_without_a_logit_bound():
     # Measured: max |logit| 9.2 over 2,000 steps (the GAIL term alone still grows them like log t).
     result = stability_run(2000, **{**LITERAL, "constraint_loss": "flipped_labels"})
@@ -232,6 +233,7 @@ def test_flipped_labels_trail_stays_bounded_without_a_logit_bound():
     assert result["reward_max"] < 25.0
 
 
+@pytest.mark.slow  # in .ci/run's slow step: the fast suite stays under 10 min on 2 cores
 def test_literal_reversed_trail_loss_diverges_on_the_same_data():
     # The paper's objective has no lower bound. Measured: max |logit| ~3e4 after 2,000 steps.
     result = stability_run(2000, **LITERAL)

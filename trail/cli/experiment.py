@@ -169,8 +169,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if args.dry_run:
         for plan in plans:
-            command = "" if plan.action == "skip" else " ".join(launch_command(plan, ("<demos>", "<holdout demos>")))
-            print(f"{plan.run.label}: {plan.action} {command}")
+            if plan.action == "skip":
+                print(f"{plan.run.label}: skip ({'in the archive' if plan.archived else 'finished in ' + str(out)})")
+            else:
+                command = " ".join(launch_command(plan, ("<demos>", "<holdout demos>")))
+                print(f"{plan.run.label}: {plan.action} {command}")
         return 0
     out.mkdir(parents=True, exist_ok=True)
     (out / SPEC_FILE).write_text(spec.to_yaml())
