@@ -147,10 +147,18 @@ class Browser:
         self.process.wait(timeout=30)
 
 
+TOKEN = "benchmark-token-0123456789"  # given with --token, so the page's URL is known before the server prints it
+
+
+def page_url(port: int) -> str:
+    return f"http://127.0.0.1:{port}/?token={TOKEN}"
+
+
 def serve(task: str, out: Path, port: int, length: int, episodes: int = 1) -> subprocess.Popen:
     """`trail-teleop` for `task` on `port`, writing under `out`, its episodes `length` steps long."""
     command = [sys.executable, "-m", "trail.cli.teleop", "--task", task, "--out", str(out), "--episodes",
-               str(episodes), "--holdout", "0", "--set", f"episode_length={length}", "--port", str(port)]  # fmt: skip
+               str(episodes), "--holdout", "0", "--set", f"episode_length={length}", "--port", str(port),
+               "--token", TOKEN]  # fmt: skip
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -163,7 +171,7 @@ def _summary(values: list[float]) -> dict[str, float]:
 def measure(browser: Browser, task: str, out: Path, presses: int, rng: random.Random) -> dict[str, Any]:
     port = free_port()
     server = serve(task, out, port, length=100_000)
-    url = f"http://127.0.0.1:{port}/"
+    url = page_url(port)
     try:
         get(url, time.monotonic() + 120)
         bound = sorted(listening_addresses(port))

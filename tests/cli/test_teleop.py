@@ -8,11 +8,13 @@ The page's screenshot goes to docs/teleop.png.
 
 from __future__ import annotations
 
+import http.server
 import importlib.util
 import itertools
 import random
 import shutil
 import signal
+import threading
 import time
 from pathlib import Path
 
@@ -57,12 +59,14 @@ def _runs(commands: np.ndarray) -> list[tuple[float, ...]]:
 def _record(browser: Browser, task: str, out: Path, length: int, keys: list[tuple[str, float]], **hooks) -> tuple:
     port = bench.free_port()
     server = bench.serve(task, out, port, length)
-    url = f"http://127.0.0.1:{port}/"
+    url = bench.page_url(port)
     latencies: list[float] = []
     jitter = random.Random(0)
     try:
         bench.get(url, time.monotonic() + 60)
         assert bench.listening_addresses(port) == {"127.0.0.1"}  # loopback only
+        if "foreign_page" in hooks:
+            hooks["foreign_page"](browser, port)
         browser.open(url)
         browser.wait(lambda s: s.get("state") == "ready")
         if "discard_first" in hooks:  # an episode driven a little, then thrown away
@@ -161,3 +165,47 @@ def test_keys_on_the_page_record_jaco_and_sawyer_datasets(chromium, tmp_path, mo
     png = shot.read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     shutil.copyfile(shot, DOCS / "teleop.png")
+
+
+_FOREIGN = """<!doctype html><title>elsewhere</title><script>
+window.result = "pending";
+const socket = new WebSocket("ws://127.0.0.1:PORT/ws?token=TOKEN");
+socket.onopen = () => { window.result = "open"; };
+socket.onerror = () => { window.result = "refused"; };
+</script>"""
+
+
+def _try_from_another_origin(browser: Browser, port: int) -> None:
+    """A page served from another local port, knowing even the token, opens the session's websocket: refused."""
+    page = _FOREIGN.replace("PORT", str(port)).replace("TOKEN", bench.TOKEN).encode()
+
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.end_headers()
+            self.wfile.write(page)
+
+        def log_message(self, *args: object) -> None:  # quiet
+            pass
+
+    other = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=other.serve_forever, daemon=True).start()
+    try:
+        browser.open(f"http://127.0.0.1:{other.server_address[1]}/")
+        deadline = time.monotonic() + 30
+        while (result := browser.evaluate("window.result")) in (None, "pending"):
+            assert time.monotonic() < deadline, "the foreign page's socket never settled"
+            time.sleep(0.05)
+        assert result == "refused"
+    finally:
+        other.shutdown()
+
+
+def test_a_page_from_another_origin_cannot_open_the_socket_while_the_real_page_records(chromium, tmp_path):
+    browser = Browser(chromium)
+    try:
+        out, _ = _record(browser, "jaco/lift", tmp_path, 20, [("KeyD", 0.4)], foreign_page=_try_from_another_origin)
+    finally:
+        browser.close()
+    assert "(1 episodes); discarded 0" in out, out  # the real page, with its token, recorded its episode

@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -27,6 +28,7 @@ _spec.loader.exec_module(_benchmark)
 listening_addresses = _benchmark.listening_addresses  # /proc/net/tcp, shared with the browser test
 
 TRAIN = "trail/jaco-lift-episode_length5/teleop-v0"
+TOKEN = "test-token-0123456789abcdef"
 
 
 def _free_port() -> int:
@@ -37,7 +39,8 @@ def _free_port() -> int:
 
 def _start(out: Path, port: int) -> subprocess.Popen:
     command = [sys.executable, "-m", "trail.cli.teleop", "--task", "jaco/lift", "--out", str(out), "--episodes", "2",
-               "--holdout", "0", "--set", "episode_length=5", "--port", str(port), "--view-size", "0"]  # fmt: skip
+               "--holdout", "0", "--set", "episode_length=5", "--port", str(port), "--view-size", "0",
+               "--token", TOKEN]  # fmt: skip
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -45,7 +48,7 @@ def _connect(port: int, server: subprocess.Popen, timeout: float = 60.0) -> webs
     deadline = time.monotonic() + timeout
     while True:
         try:
-            return websocket.create_connection(f"ws://127.0.0.1:{port}/ws", timeout=10)
+            return websocket.create_connection(f"ws://127.0.0.1:{port}/ws?token={TOKEN}", timeout=10)
         except OSError:
             assert server.poll() is None, server.communicate()
             assert time.monotonic() < deadline
@@ -74,8 +77,10 @@ def test_usage_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
     assert main(["--task", "jaco/lift"]) == 2
     (tmp_path / "trail/jaco-lift/teleop-v0").mkdir(parents=True)
     assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--port", str(_free_port())]) == 2
+    assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--force", "--token", "short"]) == 2
     lines = capsys.readouterr().err.splitlines()
-    assert len(lines) == 5 and all(line.startswith("trail-teleop: error: ") for line in lines), lines
+    assert len(lines) == 6 and all(line.startswith("trail-teleop: error: ") for line in lines), lines
+    assert "--token 'short': expected at least 16" in lines[5]
     assert f"127.0.0.1:{port} is in use" in lines[0] and "jaco/lfit" in lines[1] and "--episodes 0" in lines[2]
     assert "--out" in lines[3] and "already exists; pass --force" in lines[4]
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["jaco-lift", "teleop-v0", "trail"]  # nothing written
@@ -87,7 +92,7 @@ def test_a_session_runs_in_real_time_pauses_when_the_page_goes_and_resumes_after
     try:
         ws = _connect(port, server)
         assert listening_addresses(port) == {"127.0.0.1"}
-        page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10).read().decode()
+        page = urllib.request.urlopen(f"http://127.0.0.1:{port}/?token={TOKEN}", timeout=10).read().decode()
         assert '"KeyW": ["y", 1.0]' in page and "/*KEYS*/" not in page
         header, _ = decode_frame(ws.recv())
         assert (header["state"], header["step"], header["seed"], header["period_ms"]) == ("ready", 0, 0, 50.0)
@@ -138,3 +143,44 @@ def test_a_session_runs_in_real_time_pauses_when_the_page_goes_and_resumes_after
     episodes = demos.load_episodes(TRAIN, tmp_path)
     assert [e.seed for e in episodes] == [0, 2] and not (tmp_path / ".trail-teleop").exists()
     assert episodes[1].commands[:, 2].tolist() == [1.0] * 5 and episodes[0].commands[0, 0] == 1.0
+
+
+def _status_code(port: int, path: str, headers: dict[str, str] | None = None) -> int:
+    request = urllib.request.Request(f"http://127.0.0.1:{port}{path}", headers=headers or {})
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return response.status
+    except urllib.error.HTTPError as error:
+        return error.code
+
+
+def _ws_status(port: int, query: str, **options) -> int:
+    try:
+        websocket.create_connection(f"ws://127.0.0.1:{port}/ws{query}", timeout=10, **options).close()
+    except websocket.WebSocketBadStatusException as error:
+        return error.status_code
+    return 101
+
+
+def test_only_the_servers_own_page_with_its_token_gets_in(tmp_path):
+    """Cross-site websocket hijacking and DNS rebinding: a foreign Origin or Host, or no token, gets 403."""
+    port = _free_port()
+    server = _start(tmp_path, port)
+    try:
+        _connect(port, server).close()
+        token = f"?token={TOKEN}"
+        assert _ws_status(port, token) == 101
+        assert _ws_status(port, token, origin="http://evil.example.com") == 403
+        assert _ws_status(port, token, host=f"evil.example.com:{port}") == 403
+        assert _ws_status(port, "") == 403 and _ws_status(port, "?token=wrong") == 403
+        assert _status_code(port, f"/status{token}") == 200
+        assert _status_code(port, f"/status{token}", {"Host": f"evil.example.com:{port}"}) == 403
+        assert _status_code(port, "/status") == 403 and _status_code(port, "/") == 403
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/{token}", timeout=10) as response:
+            cookie = response.headers["Set-Cookie"]
+        assert f"trail_teleop_token={TOKEN}" in cookie and "HttpOnly" in cookie and "SameSite=Strict" in cookie
+        assert _status_code(port, "/status", {"Cookie": f"trail_teleop_token={TOKEN}"}) == 200  # the page, reloaded
+        assert _ws_status(port, "", cookie=f"trail_teleop_token={TOKEN}") == 101
+    finally:
+        os.kill(server.pid, signal.SIGKILL)
+        server.wait()

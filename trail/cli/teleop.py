@@ -38,6 +38,11 @@ def parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--view-size", type=int, default=256, metavar="PX",
                         help="rendered view per camera on the page (0: the 64x64 observations, scaled)")  # fmt: skip
+    access = parser.add_mutually_exclusive_group()
+    access.add_argument("--token", metavar="TOKEN",
+                        help="the token the page's URL carries (default: a new random one each run)")  # fmt: skip
+    access.add_argument("--no-token", action="store_true",
+                        help="no token: any local process may drive it (unsafe on a shared machine)")  # fmt: skip
     parser.add_argument("--spacemouse", action="store_true", help="also read a 3Dconnexion SpaceMouse (pyspacemouse)")
     parser.add_argument("--force", action="store_true", help="replace datasets that already exist")
     add_set_argument(parser, "sets", "task variant option, e.g. --set distractors=2 --set episode_length=100")
@@ -49,6 +54,9 @@ def _check(args: argparse.Namespace) -> None:
         raise ValueError(f"--episodes {args.episodes}: expected at least 1")
     if args.holdout < 0:
         raise ValueError(f"--holdout {args.holdout}: expected 0 or more")
+    if args.token is not None and (len(args.token) < 16 or not args.token.isascii() or not args.token.isprintable()
+                                   or any(c in args.token for c in " &#%?/")):  # fmt: skip
+        raise ValueError(f"--token {args.token!r}: expected at least 16 printable ASCII characters, none of ' &#%?/'")
     if not 1 <= args.port <= 65535:
         raise ValueError(f"--port {args.port}: expected a port from 1 to 65535")
     if args.view_size != 0 and not 64 <= args.view_size <= 1024:
@@ -126,7 +134,10 @@ def _serve(args: argparse.Namespace, session: Any, env_thread: Any, spacemouse: 
     def write(latency: dict[str, float]) -> None:
         written.extend(session.write(force=args.force, latency=latency))
 
-    server = TeleopServer(session, env_thread, args.port, extra_command=spacemouse and spacemouse.command,
+    from trail.teleop.guard import new_token
+
+    token = None if args.no_token else (args.token or new_token())
+    server = TeleopServer(session, env_thread, args.port, token=token, extra_command=spacemouse and spacemouse.command,
                           on_done=write)  # fmt: skip
     if session.resumed:
         print(

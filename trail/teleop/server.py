@@ -1,5 +1,7 @@
 """The teleoperation page's server: aiohttp on 127.0.0.1, one websocket, and the real-time control loop.
 
+Every request passes `guard.Guard` first (its own Host and Origin, the run's token) or is answered 403.
+
 The page sends commands as JSON whenever its keys or gamepad change; every control period (50 ms on the
 Jaco, 100 ms on the Sawyer) the loop steps the session with the latest command and sends each page one
 binary message: a 4-byte big-endian header length, the JSON header (step, success, return, the command's
@@ -23,6 +25,7 @@ import numpy as np
 from aiohttp import WSMsgType, web
 
 from trail.teleop.commands import KEY_HELP, KEYS, Command
+from trail.teleop.guard import COOKIE, Guard
 from trail.teleop.session import DONE, READY, RUNNING, TeleopSession
 
 HOST = "127.0.0.1"  # loopback only: the page drives a robot and writes datasets
@@ -60,10 +63,12 @@ class TeleopServer:
         env_thread: concurrent.futures.ThreadPoolExecutor,
         port: int,
         *,
+        token: str | None,
         extra_command: Callable[[], Command] | None = None,
         on_done: Callable[[dict[str, float]], Any] | None = None,
     ):
         self.session, self.env_thread, self.port = session, env_thread, port
+        self.guard = Guard(port, token)
         self.extra_command = extra_command  # a SpaceMouse, read on its own thread
         self.on_done = on_done
         self.sockets: set[web.WebSocketResponse] = set()
@@ -73,14 +78,16 @@ class TeleopServer:
         self.finished = asyncio.Event()
         self.error: BaseException | None = None
         self._wake = asyncio.Event()
-        self.app = web.Application()
+        self.app = web.Application(middlewares=[self._check])
         self.app.add_routes(
             [web.get("/", self._page), web.get("/ws", self._websocket), web.get("/status", self._status)]
         )
 
     @property
     def url(self) -> str:
-        return f"http://{HOST}:{self.port}/"
+        """The page's address, with the token that lets it in."""
+        token = self.guard.token
+        return f"http://{HOST}:{self.port}/" + (f"?token={token}" if token is not None else "")
 
     def latency_summary(self) -> dict[str, float]:
         """Median and 95th percentile of the page's key-to-frame latencies (ms), and how many were measured."""
@@ -111,6 +118,18 @@ class TeleopServer:
                 await socket.send_bytes(message)
 
     # ---- routes ---------------------------------------------------------------------------------------------
+    @web.middleware
+    async def _check(self, request: web.Request, handler: Callable[[web.Request], Any]) -> web.StreamResponse:
+        """403 for a request the guard refuses; the page, let in by ?token=, gets the token as a cookie."""
+        reason = self.guard.refusal(request.headers.get("Host"), request.headers.get("Origin"),
+                                    request.query.get("token"), request.cookies.get(COOKIE))  # fmt: skip
+        if reason is not None:
+            return web.Response(status=403, text=f"403 Forbidden: {reason}\n")
+        response = await handler(request)
+        if request.path == "/" and self.guard.token is not None:  # same-site only: no other site's request sends it
+            response.set_cookie(COOKIE, self.guard.token, httponly=True, samesite="Strict", path="/")
+        return response
+
     async def _page(self, request: web.Request) -> web.Response:
         return web.Response(text=page_html(), content_type="text/html")
 
