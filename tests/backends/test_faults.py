@@ -16,7 +16,13 @@ from pathlib import Path
 import pytest
 
 from tests.backends.runs import CI, ROOT, launch, left_in_shm, shm_entries, wait_for
-from trail.learner.checkpoint import latest_checkpoint, list_checkpoints, newest_good_checkpoint, verify_checkpoint
+from trail.learner.checkpoint import (
+    checkpoint_step,
+    latest_checkpoint,
+    list_checkpoints,
+    newest_good_checkpoint,
+    verify_checkpoint,
+)
 from trail.metrics import read_metrics, superseded_file
 
 pytestmark = pytest.mark.slow
@@ -115,12 +121,16 @@ def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(t
             assert verify_checkpoint(checkpoint) is None  # a kill never leaves a half-written step-<n>
     stale = _staging(run)  # the last kill's staging directory, unless the write had just finished
     assert kills == 4
-    resumed = _finish("--resume", str(run), *common[:2], "--set", "launch.max_learner_steps=200")
+    # The four kills land wherever the learner's speed puts them (past step 200 on a fast machine): finish at
+    # least 50 steps past the newest checkpoint they left, not at a fixed step.
+    newest = latest_checkpoint(run / "checkpoints")
+    target = max(200, (checkpoint_step(newest) if newest is not None else 0) + 50)
+    resumed = _finish("--resume", str(run), *common[:2], "--set", f"launch.max_learner_steps={target}")
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     assert ("left by a checkpoint writer that was killed" in resumed.stdout) == bool(stale) and _staging(run) == []
     assert newest_good_checkpoint(run / "checkpoints") == latest_checkpoint(run / "checkpoints")
     steps = _learner_steps(run)
-    assert steps == sorted(set(steps)) and steps[-1] == 200
+    assert steps == sorted(set(steps)) and steps[-1] == target
     assert left_in_shm(before) == set()
 
 
