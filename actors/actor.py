@@ -298,7 +298,9 @@ class Actor:
 
 def heartbeat_file(log_dir: str | Path, actor_id: int) -> Path:
     """The file whose mtime is actor `actor_id`'s heartbeat (``logs/actor-<id>.alive``)."""
-    return Path(log_dir) / f"actor-{actor_id}.alive"
+    from trail.lifeline import alive_file
+
+    return alive_file(log_dir, f"actor-{actor_id}")
 
 
 def actor_process(config: Config, actor_id: int, replay_handle: Any, params_handle: Any, steps: int | None,

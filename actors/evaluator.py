@@ -23,7 +23,7 @@ import torch
 
 from trail.actors.actor import ActingNetworks
 from trail.config import Config, demos_look_different, uses_discriminator
-from trail.lifeline import become_role
+from trail.lifeline import Heartbeat, alive_file, become_role
 from trail.media import EVAL_EPISODE, spaced_indices
 from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
@@ -280,10 +280,17 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     torch.set_num_threads(1)
     run = RunDir(run_dir)
     logger = setup_process_logging(run.logs, "evaluator")
+    beat = Heartbeat(alive_file(run.logs, "evaluator")).beat  # the supervisor restarts it when it stops beating
+
+    def stopping() -> bool:  # asked while waiting for parameters and between episodes: a sign of life too
+        beat()
+        return stop.is_set()
+
     env = params = metrics = None
     try:
         train = holdout = late = None
         env = env_from_config(config.env, seed=config.eval.seed)
+        beat()
         if uses_discriminator(config):
             try:
                 paths = run.demo_paths()
@@ -295,7 +302,9 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
                 train = demo_frames(episodes, limit)
                 holdout = demo_frames(load_demos(paths.holdout, config.env), limit) if paths.holdout else None
                 if demos_look_different(config):  # the reliance probe: the demos replayed in the agent's body
+                    beat()
                     late = late_frames(env, episodes[:RELIANCE_EPISODES])
+                    beat()
                     logger.info("reliance probe: %d demonstrations replayed in the agent's body", late.episodes)
         params = params_handle.connect()
         metrics = MetricsWriter(run.metrics_file)
@@ -310,7 +319,7 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
             metrics.write(row)
             logger.info("%s", describe(row))
 
-        evaluator.run(stop.is_set, write)
+        evaluator.run(stopping, write)
         logger.info("stopped after %d evaluations", evaluator.evaluations)
     except Exception as error:
         logger.exception("evaluator failed")

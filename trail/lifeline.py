@@ -74,6 +74,11 @@ class Heartbeat:
             self.path.touch()
 
 
+def alive_file(log_dir: str | Path, name: str) -> Path:
+    """The file whose mtime is role `name`'s heartbeat (``logs/<name>.alive``: actor-3, evaluator)."""
+    return Path(log_dir) / f"{name}.alive"
+
+
 def silent_for(path: str | Path, started: float) -> float:
     """Seconds since the last beat of the heartbeat at `path`, or since `started` (a time.time() of the role's
     start) if it has not beaten since."""

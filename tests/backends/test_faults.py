@@ -134,6 +134,31 @@ def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(t
     assert left_in_shm(before) == set()
 
 
+def test_a_stopped_evaluator_is_reported_then_restarted_and_evaluates_again(tmp_path):
+    run, before = tmp_path / "run", shm_entries()
+    stall = ["--set", "launch.stall_seconds=10", "--set", "launch.stall_restart_seconds=20"]
+    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000", *stall)
+    evaluations = lambda: [r for r in read_metrics(run / "metrics.jsonl") if r["role"] == "evaluator"]  # noqa: E731
+    try:
+        wait_for(evaluations, process, "an evaluator row")
+        stopped = _pids(run)["evaluator"]
+        os.kill(stopped, signal.SIGSTOP)
+        started = lambda: json.loads((run / "run.json").read_text())["starts"].get("evaluator", 0)  # noqa: E731
+        wait_for(lambda: started() == 2, process, "the evaluator started again", timeout=120)
+        rows_then = len(evaluations())
+        wait_for(lambda: len(evaluations()) > rows_then, process, "an evaluation after the restart", timeout=300)
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 0, output
+    assert re.search(r"evaluator has shown no sign of life for 1[01] s \(launch.stall_seconds = 10", output), output
+    assert "evaluator silent for" in output and "killing it to start it again" in output
+    assert "actor-0 has shown no sign of life" not in output
+    assert _pids(run)["evaluator"] != stopped
+    assert left_in_shm(before) == set()
+
+
 def test_a_stopped_actor_is_reported_then_restarted_while_the_run_goes_on(tmp_path):
     run, before = tmp_path / "run", shm_entries()
     # Above an actor's start on a loaded machine (its renderer and networks, a few seconds without a beat).

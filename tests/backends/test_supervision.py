@@ -8,7 +8,7 @@ import time
 from trail.actors.actor import heartbeat_file
 from trail.backends.supervision import Supervisor
 from trail.config import validate_config
-from trail.lifeline import Heartbeat, silent_for
+from trail.lifeline import Heartbeat, alive_file, silent_for
 from trail.rundir import RunDir
 
 
@@ -66,3 +66,23 @@ def test_a_heartbeat_touches_its_file_at_most_once_a_period(tmp_path):
     beat.beat()  # within the period: not touched again
     assert 29 < silent_for(path, 0.0) < 40
     assert silent_for(tmp_path / "missing", time.time() - 3) >= 3
+
+
+def test_a_silent_evaluator_is_reported_and_killed_like_an_actor(tmp_path):
+    config = validate_config({"launch": {"actors": 1, "stall_seconds": 5, "stall_restart_seconds": 20}})
+    run = RunDir(tmp_path)
+    run.prepare()
+    watched = Watched(config, run)
+    now = time.time()
+    watched.started_at = {"actor-0": now - 100, "evaluator": now - 100}
+    Heartbeat(heartbeat_file(run.logs, 0))
+    _silent(alive_file(run.logs, "evaluator"), 8)
+    watched._check_stalls()
+    assert watched.said == [watched.said[0]] and watched.said[0].startswith("evaluator has shown no sign of life")
+    _silent(alive_file(run.logs, "evaluator"), 25)
+    watched._check_stalls()
+    assert watched.killed == ["evaluator"] and "evaluator" not in watched.started_at
+    unwatched = Watched(validate_config({"launch": {"actors": 1}, "eval": {"episodes": 0}}), run)
+    unwatched.started_at = {"evaluator": now - 1000}  # no evaluator runs without episodes: never judged
+    unwatched._check_stalls()
+    assert unwatched.killed == [] and unwatched.said == []

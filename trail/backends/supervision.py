@@ -90,17 +90,16 @@ class Supervisor(abc.ABC):
         return f"{role} {how}" + (f": {cause}" if cause else "") + f" (see {self.run.logs / name}.log)"
 
     def _check_stalls(self) -> None:
-        """Report each actor silent for `launch.stall_seconds` (once per stall); kill one silent past
-        `launch.stall_restart_seconds`, so that it is started again."""
-        from trail.actors.actor import heartbeat_file
-        from trail.lifeline import silent_for
+        """Report each actor, and the evaluator, silent for `launch.stall_seconds` (once per stall); kill one
+        silent past `launch.stall_restart_seconds`, so that it is started again."""
+        from trail.lifeline import alive_file, silent_for
 
         cfg = self.config.launch
-        for actor_id in range(cfg.actors):
-            name = f"actor-{actor_id}"
+        names = [f"actor-{actor_id}" for actor_id in range(cfg.actors)]
+        for name in [*names, *(["evaluator"] if self.config.eval.episodes > 0 else [])]:
             if name not in self.started_at:
                 continue
-            silent = silent_for(heartbeat_file(self.run.logs, actor_id), self.started_at[name])
+            silent = silent_for(alive_file(self.run.logs, name), self.started_at[name])
             if silent < cfg.stall_seconds:
                 if name in self.stalled:
                     self.stalled.discard(name)
