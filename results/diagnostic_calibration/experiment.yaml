@@ -42,7 +42,7 @@ methods:
 seeds:
 - 0
 - 1
-budget: 60000steps,7200s
+budget: 40000steps,5400s
 set:
 - env.observation="features"
 - env.episode_length=50

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -130,3 +131,12 @@ def test_methods_with_a_spec_pick_a_part_of_its_matrix(tmp_path, capsys):
     assert all("launch.max_learner_steps=60000" in line for line in lines)
     assert main([*args, "--methods", "nope"]) == 2
     assert "expected names of" in capsys.readouterr().err
+
+
+def test_git_keeps_an_archives_records_and_ignores_a_top_level_runs_directory():
+    root = CONFIGS.parent
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    paths = ["results/diagnostic_features/runs/jaco/reach/gail/seed0.json", "runs/calibration/experiment.yaml"]
+    done = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=root, capture_output=True, text=True)
+    assert done.stdout.split() == ["runs/calibration/experiment.yaml"], done.stdout + done.stderr
