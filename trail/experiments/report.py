@@ -356,8 +356,8 @@ def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None
         *_figures(spec, records, out),
     ]
     sections = [
-        ("## Every run", "Reliance ratio: D on the late frames of 10 training demos replayed in the agent's body over "
-         "D on them as recorded, at the last checkpoint. Critic targets clipped: the share of the target "
+        ("## Every run", "Reliance ratio: D on the late frames of up to 10 training demos replayed in the agent's "
+         "body over D on them as recorded, at the last checkpoint. Critic targets clipped: the share of the target "
          "distribution's mass the projection moves onto the support's ends, over the last 20% of learner rows, and "
          "its largest row.", _seed_table(records)),
         ("## Discriminator: train vs held-out demonstrations (paper Figure 10)",
@@ -372,7 +372,7 @@ def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None
          "last column is D's mean logit on late demo frames over the last 3 evaluations.",
          _constraint_table(records)),
         ("## Does D use the appearance?",
-         "Mean D(s) of the last checkpoint on the second half of 10 training demonstrations, as recorded and "
+         "Mean D(s) of the last checkpoint on the second half of up to 10 training demonstrations, as recorded and "
          "replayed (same seed, same actions, so the same physics) in the agent's env, whose body looks different. "
          "A D that rewards the task scores both alike.", _reliance_table(records)),
         ("## Actor early stopping", "Share of actor episodes AES ended, and the step they ended at.",
