@@ -151,10 +151,14 @@ def summarize(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     }
 
 
+def success_text(success: float | None, stderr: float | None) -> str:
+    """`success p ± se`, or `no success signal` for an env that gives none (the log line's and trail-eval's)."""
+    return "no success signal" if success is None else f"success {success:.3f} ± {stderr:.3f}"
+
+
 def describe(row: dict[str, Any]) -> str:
     """One log line for an evaluator row: step, success (where the env gives it), return, D means."""
-    success = "no success signal" if row["eval_success"] is None else (
-        f"success {row['eval_success']:.3f} ± {row['eval_success_stderr']:.3f}")  # fmt: skip
+    success = success_text(row["eval_success"], row["eval_success_stderr"])
     text = (
         f"step {row['learner_step']} (version {row['param_version']}): {success} over {row['eval_episodes']}"
         f" episodes, return {row['eval_return']:.1f}"

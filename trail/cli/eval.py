@@ -123,8 +123,9 @@ def _networks(config: Config, env: gym.Env, learner: dict[str, Any], file: Path)
 
 
 def _line(label: str, summary: dict[str, Any]) -> str:
-    success = "no success signal" if summary["success"] is None else (
-        f"success {summary['success']:.3f} ± {summary['success_stderr']:.3f}")  # fmt: skip
+    from trail.actors.evaluator import success_text
+
+    success = success_text(summary["success"], summary["success_stderr"])
     text = f"{label}: {success} ({summary['episodes']} episodes), return {summary['return']:.1f}"
     return text + (f", mean D(s) {summary['d_agent']:.3f}" if summary["d_agent"] is not None else "")
 
