@@ -60,6 +60,17 @@ def test_restart_discard_pause_and_keep(tmp_path):
     assert len(session.staging.files("train")) == 1
 
 
+def test_a_still_step_queued_before_a_discard_does_not_start_the_next_episode(tmp_path):
+    # The server's loop decides to step a running episode, and a discard can land before that step does.
+    session = _session(tmp_path)
+    session.step(Command(x=1.0))
+    session.discard()
+    session.step(Command())
+    assert session.state == READY and session.status()["step"] == 0
+    session.step(Command(grip=1.0))  # gripping starts it, as moving does
+    assert session.state == RUNNING and session.status()["step"] == 1
+
+
 def test_an_interrupted_session_resumes_with_its_kept_episodes_and_writes_when_complete(tmp_path, monkeypatch):
     session = _session(tmp_path)
     _run(session, Command(y=1.0, grip=1.0))

@@ -170,8 +170,11 @@ class TeleopSession:
 
     # ---- what the operator does ---------------------------------------------------------------------------
     def step(self, command: Command) -> None:
-        """One control step with `command`; the episode ends when the env truncates (or terminates)."""
-        if self.state not in (READY, RUNNING):
+        """One control step with `command`; the episode ends when the env truncates (or terminates).
+
+        A ready episode starts only with a command that moves or grips: a still step, queued for the episode
+        that a discard or restart has just replaced, must not start the next one."""
+        if self.state not in (READY, RUNNING) or (self.state == READY and command == Command()):
             return
         self.state = RUNNING
         action = self.mapper(command)
