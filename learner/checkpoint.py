@@ -24,6 +24,8 @@ from typing import Any
 
 import torch
 
+from trail.errors import first_line
+
 FORMAT = 1
 LEARNER_FILE, REPLAY_FILE, MANIFEST_FILE = "learner.pt", "replay.npz", "manifest.json"
 _PREFIX = "step-"
@@ -59,8 +61,8 @@ def checkpoint_time(path: str | Path) -> float:
     """When the save of a checkpoint began (its manifest's ``time``; a checkpoint without one: its file's mtime)."""
     path = Path(path)
     try:
-        return float(json.loads((path / MANIFEST_FILE).read_text())["time"])
-    except (OSError, ValueError, KeyError, TypeError):
+        return float(_read_manifest(path)["time"])
+    except (CheckpointError, OSError, ValueError, KeyError, TypeError):
         return (path / LEARNER_FILE).stat().st_mtime
 
 
@@ -69,21 +71,39 @@ def _digest(path: Path) -> str:
         return hashlib.file_digest(file, "sha256").hexdigest()
 
 
+def _read_manifest(path: Path) -> dict[str, Any]:
+    """A checkpoint directory's manifest.json, checked to have the shape `_write_manifest` gives it."""
+    file = path / MANIFEST_FILE
+    expected = 'expected {"files": {NAME: {"bytes": N, "sha256": HEX}}, "time": T}'
+    try:
+        manifest = json.loads(file.read_bytes())
+    except (OSError, ValueError, RecursionError) as error:
+        reason = type(error).__name__ if isinstance(error, RecursionError) else str(error).splitlines()[0]
+        raise CheckpointError(f"{file} is unreadable ({reason}): {expected}") from None
+    files = manifest.get("files") if isinstance(manifest, dict) else None
+    if not isinstance(files, dict) or not all(
+        isinstance(name, str) and "/" not in name and name not in ("", ".", "..")
+        and isinstance(entry, dict) and type(entry.get("bytes")) is int and isinstance(entry.get("sha256"), str)
+        for name, entry in files.items()
+    ):  # fmt: skip
+        raise CheckpointError(f"{file} is not a checkpoint manifest: {expected}")
+    return manifest
+
+
 def verify_checkpoint(path: str | Path) -> str | None:
     """Why the checkpoint directory `path` cannot be resumed from (one line), or None when every file matches
     its manifest. One without a manifest (written before there were any) must at least load."""
     path = Path(path)
-    try:
-        manifest = json.loads((path / MANIFEST_FILE).read_text())
-        files = manifest["files"]
-    except FileNotFoundError:
+    if not (path / MANIFEST_FILE).exists():
         try:
             load_checkpoint(path)
         except CheckpointError as error:
             return str(error)
         return None
-    except (OSError, ValueError, KeyError, TypeError):
-        return f"{path / MANIFEST_FILE} is unreadable"
+    try:
+        files = _read_manifest(path)["files"]
+    except CheckpointError as error:
+        return str(error)
     for name, expected in files.items():
         file = path / name
         if not file.is_file():
@@ -227,12 +247,47 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """The state saved by `save_checkpoint`, on the CPU, loaded with ``weights_only=True``."""
     file = resolve_checkpoint(path)
     try:
+        if not zipfile.is_zipfile(file):  # torch.save writes zip; the legacy pickle format is never ours
+            raise CheckpointError(f"checkpoint {file} is not a torch zip file (what torch.save writes)")
         state = torch.load(file, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as error:
-        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-        if isinstance(error, pickle.UnpicklingError):  # torch's text advises weights_only=False: never take it
-            reason = "it holds something other than tensors and plain data (or is not a torch file at all)"
+    except CheckpointError:
+        raise
+    except pickle.UnpicklingError:  # torch's text advises weights_only=False: never take it
+        reason = "it holds something other than tensors and plain data"
         raise CheckpointError(f"checkpoint {file} cannot be loaded: {reason}") from None
-    if not isinstance(state, dict) or state.get("format") != FORMAT or "learner" not in state:
+    except Exception as error:  # a damaged zip or pickle fails in open-ended ways (IndexError, struct.error, ...)
+        raise CheckpointError(f"checkpoint {file} cannot be loaded: {first_line(error)}") from None
+    if not isinstance(state, dict) or state.get("format") != FORMAT or not isinstance(state.get("learner"), dict):
         raise CheckpointError(f"checkpoint {file} is not a trail checkpoint of format {FORMAT}")
     return state
+
+
+def load_learner_state(path: str | Path) -> dict[str, Any]:
+    """The learner's state in a checkpoint (`load_checkpoint`), checked to have the shape `Learner.state_dict`
+    gives it, so what reads it meets only tensors and numbers where it expects them."""
+    learner = load_checkpoint(path)["learner"]
+    problem = _learner_problem(learner)
+    if problem is not None:
+        raise CheckpointError(f"checkpoint {resolve_checkpoint(path)} is not a trail learner's: {problem}")
+    return learner
+
+
+def _tensors(value: Any) -> bool:
+    return isinstance(value, dict) and all(isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in value.items())
+
+
+def _learner_problem(learner: dict[str, Any]) -> str | None:
+    """What in a checkpoint's learner state does not have the shape `Learner.state_dict` gives it, if anything."""
+    for key in ("steps", "param_version"):
+        if type(learner.get(key)) is not int or learner[key] < 0:
+            return f"its learner {key} is {learner.get(key)!r}, expected an integer >= 0"
+    if not isinstance(learner.get("method"), str | None):
+        return f"its learner method is {learner['method']!r}, expected a name"
+    for key in ("networks", "target"):
+        if not _tensors(learner.get(key)):
+            return f"its learner {key} is not a dict of named tensors"
+    if learner.get("discriminator") is not None and not _tensors(learner["discriminator"]):
+        return "its discriminator is not a dict of named tensors"
+    if not isinstance(learner.get("optimizers", {}), dict):
+        return "its optimizer states are not a dict"
+    return None

@@ -6,12 +6,13 @@ a truncated or corrupt file is refused with a one-line error (zip CRCs are check
 
 from __future__ import annotations
 
+import json
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from trail.errors import first_line
 from trail.replay.client import LocalReplay
 from trail.replay.storage import EpisodeStorage
 
@@ -60,30 +61,79 @@ def save_replay(replay: LocalReplay, path: str | Path) -> Path:
 
 
 def load_replay(replay: LocalReplay, path: str | Path) -> None:
-    """Restore a checkpoint into a replay created with the same config and spaces (demos added first)."""
+    """Restore a checkpoint into a replay created with the same config and spaces (demos added first).
+
+    Every array is checked against the replay's own (names, dtypes, shapes) before anything is changed, so a
+    refused file leaves the replay as it was."""
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as archive:
             arrays = {key: archive[key] for key in archive.files}  # reading every member checks its CRC
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as error:
-        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
-        raise ReplayCheckpointError(f"replay checkpoint {path} is unreadable: {reason}") from error
-    if int(arrays.get("format", -1)) != FORMAT:
-        raise ReplayCheckpointError(f"replay checkpoint {path} has format {arrays.get('format')}, expected {FORMAT}")
+    except Exception as error:  # a damaged zip or .npy header fails in open-ended ways
+        raise ReplayCheckpointError(f"replay checkpoint {path} is unreadable: {first_line(error)}") from None
+    fmt = arrays.get("format")
+    if fmt is None or fmt.shape != () or fmt.dtype.kind not in "iu" or int(fmt) != FORMAT:
+        raise ReplayCheckpointError(f"replay checkpoint {path} has format {fmt}, expected {FORMAT}")
+    for name, storage in replay.tables.items():
+        _check_table(path, name, storage, arrays)
+    sampler_state = {k[len("sampler/") :]: v for k, v in arrays.items() if k.startswith("sampler/")}
+    if sampler_state and replay._sampler is not None:
+        _check_sampler(path, replay.sampler.state(), sampler_state)
     for name, storage in replay.tables.items():
         prefix = f"{name}/"
-        if f"{prefix}control" not in arrays:
-            raise ReplayCheckpointError(f"replay checkpoint {path} has no table {name!r}")
-        if arrays[f"{prefix}commit_log"].shape != storage._commit_log.shape:
-            raise ReplayCheckpointError(
-                f"replay checkpoint {path}: table {name!r} has capacity {len(arrays[f'{prefix}commit_log'])}, "
-                f"expected {storage.capacity}"
-            )
         for field, array in storage.arrays.items():
             saved = arrays[f"{prefix}data.{field}"]
             array[: len(saved)] = saved
         storage._commit_log[:] = arrays[f"{prefix}commit_log"]
         storage._control[:] = arrays[f"{prefix}control"]
-    sampler_state = {k[len("sampler/") :]: v for k, v in arrays.items() if k.startswith("sampler/")}
     if sampler_state:
         replay.sampler.load_state(sampler_state)
+
+
+def _refuse(path: Path, what: str) -> ReplayCheckpointError:
+    return ReplayCheckpointError(f"replay checkpoint {path}: {what}")
+
+
+def _check_table(path: Path, name: str, storage: EpisodeStorage, arrays: dict[str, np.ndarray]) -> None:
+    """The saved table `name` has the storage's fields, dtypes and shapes, and counters that can be true."""
+    prefix = f"{name}/"
+    if f"{prefix}control" not in arrays:
+        raise _refuse(path, f"it has no table {name!r}")
+    control, commit_log = arrays[f"{prefix}control"], arrays.get(f"{prefix}commit_log")
+    if commit_log is None or commit_log.shape != storage._commit_log.shape or commit_log.dtype != np.int64:
+        shape = None if commit_log is None else commit_log.shape
+        raise _refuse(path, f"table {name!r} has a commit log of shape {shape}, expected {storage._commit_log.shape}"
+                            f" (capacity {storage.capacity})")  # fmt: skip
+    if control.shape != storage._control.shape or control.dtype != np.int64 or (control < 0).any():
+        raise _refuse(path, f"table {name!r} has counters {control.tolist()}: expected {len(storage._control)} "
+                            "non-negative integers")  # fmt: skip
+    if (commit_log < 0).any() or (commit_log[:, 1] > storage.capacity).any():
+        raise _refuse(path, f"table {name!r} has a commit log outside its capacity {storage.capacity}")
+    rows = min(int(control[0]), storage.capacity)
+    for field, array in storage.arrays.items():
+        saved = arrays.get(f"{prefix}data.{field}")
+        expected = (rows, *array.shape[1:])
+        if saved is None or saved.dtype != array.dtype or saved.shape != expected:
+            got = "missing" if saved is None else f"{saved.dtype} {saved.shape}"
+            raise _refuse(path, f"table {name!r} field {field!r} is {got}, expected {array.dtype} {expected}")
+
+
+_GROWING = (".open", ".pending_episodes", ".pending_slots", "generator")  # lengths that vary from save to save
+
+
+def _check_sampler(path: Path, reference: dict[str, np.ndarray], saved: dict[str, np.ndarray]) -> None:
+    """The saved sampler state has the live sampler's arrays (names, dtypes, shapes) and finite priorities."""
+    if set(saved) != set(reference):
+        difference = sorted(set(saved) ^ set(reference))[:3]
+        raise _refuse(path, f"its sampler state does not match this replay's (differs in {difference})")
+    for key, expected in reference.items():
+        got = saved[key]
+        same_shape = got.shape[1:] == expected.shape[1:] and (key.endswith(_GROWING) or got.shape == expected.shape)
+        if got.dtype != expected.dtype or got.ndim != expected.ndim or not same_shape:
+            raise _refuse(path, f"sampler {key} is {got.dtype} {got.shape}, expected {expected.dtype} {expected.shape}")
+        if got.dtype.kind == "f" and not (np.isfinite(got).all() and (got >= 0).all()):
+            raise _refuse(path, f"sampler {key} holds negative or non-finite priorities")
+    try:
+        np.random.default_rng().bit_generator.state = json.loads(bytes(saved["generator"]).decode())
+    except (ValueError, TypeError, KeyError, RecursionError) as error:
+        raise _refuse(path, f"its sampler's random generator state is unreadable ({type(error).__name__})") from None

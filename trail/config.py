@@ -158,11 +158,15 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         what = "is a directory" if path.is_dir() else "does not exist"
         raise ConfigError(f"config file {str(path)!r} {what}: expected a YAML file")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_bytes())  # bytes: PyYAML reads the encoding and refuses what is not text
+    except OSError as error:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {error.strerror}") from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"config file {str(path)!r} is not valid YAML{where}") from None
+    except RecursionError:
+        raise ConfigError(f"config file {str(path)!r} nests too deeply: expected a mapping of sections") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

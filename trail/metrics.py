@@ -62,13 +62,33 @@ class MetricsWriter:
         self.close()
 
 
+_TEXT_KEYS = ("role", "media")  # the only text a row holds: who wrote it, and the media file it names
+
+
+def _number(value: Any) -> bool:
+    """What `_plain` can leave: a finite float or an int a float holds (JSON's integers have no bound)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    return abs(value) < 2**63 if isinstance(value, int) else math.isfinite(value)
+
+
+def _value_ok(key: str, value: Any) -> bool:
+    if isinstance(value, str):
+        return key in _TEXT_KEYS
+    if isinstance(value, list):  # an actor's stop_steps
+        return all(_number(v) for v in value)
+    return value is None or isinstance(value, bool) or _number(value)
+
+
 def _rows(lines: Iterator[bytes]) -> Iterator[dict[str, Any]]:
+    """The rows a writer of this module could have written: a torn line, or one of another shape, is skipped,
+    so what reads the rows meets numbers where it expects numbers."""
     for line in lines:
         try:
             row = json.loads(line)
-        except ValueError:
+        except (ValueError, RecursionError):
             continue
-        if isinstance(row, dict):
+        if isinstance(row, dict) and all(_value_ok(k, v) for k, v in row.items()):
             yield row
 
 

@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import uuid
+import warnings
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ import rerun as rr
 
 from trail import media
 from trail.dashboard import blueprint, comparison_blueprint
+from trail.errors import first_line
 from trail.metrics import MetricsFollower, read_metrics
 
 log = logging.getLogger(__name__)
@@ -304,6 +306,27 @@ def write_comparison(runs: dict[str, Path], path: str | Path) -> None:
         recording.log_rows(read_metrics(run_dir / "metrics.jsonl"))
     stream.flush()
     stream.disconnect()
+
+
+class RecordingError(ValueError):
+    """A file handed to the dashboard that is not a Rerun recording; the message is one line."""
+
+
+def check_recording(path: str | Path) -> None:
+    """RecordingError unless `path` is an .rrd holding a recording. A truncated one (a run still writing, or
+    killed) passes: the viewer shows it up to its last whole message."""
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "no footer": a recording still being written has none yet
+            stores = RrdReader(str(path)).recordings()
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except BaseException as error:  # Rust errors come as RuntimeError, and a Rust panic as a BaseException
+        raise RecordingError(f"{path} is not a Rerun recording ({first_line(error)})") from None
+    if not stores:
+        raise RecordingError(f"{path} holds no recording: expected the recording.rrd a run writes")
 
 
 def entity_paths(recording: str | Path) -> set[str]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import json
+import math
 import os
 import shutil
 from collections.abc import Callable
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from trail.config import Config, config_to_yaml, load_config
+from trail.errors import first_line
 
 LOCK_FILE = ".lock"
 # What a run writes (the Rerun recording and its media included); --force removes these and nothing else.
@@ -49,6 +51,32 @@ def _write_atomic(path: Path, text: str) -> None:
         os.replace(temporary, path)
     finally:  # a full disk leaves the old file whole and no partial temporary beside it
         temporary.unlink(missing_ok=True)
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and value >= 0
+
+
+def _state_problem(state: dict[str, Any]) -> str | None:
+    """What in run.json does not have the type the launcher writes, if anything (keys it does not write pass)."""
+    demos = state.get("demos")
+    if demos is not None and not (
+        isinstance(demos, dict) and isinstance(demos.get("train"), str) and isinstance(demos.get("holdout"), str | None)
+    ):
+        return "demos is not {train: DIR, holdout: DIR or null}"
+    starts = state.get("starts", {})
+    if not (isinstance(starts, dict) and all(type(v) is int and v >= 0 for v in starts.values())):
+        return "starts is not {role: count}"
+    for key in ("wall_seconds", "resumes"):
+        if key in state and not _number(state[key]):
+            return f"{key} is {state[key]!r}, expected a number >= 0"
+    end = state.get("end")
+    if end is not None and not (
+        isinstance(end, dict) and isinstance(end.get("reason", ""), str)
+        and type(end.get("learner_step", 0)) is int and isinstance(end.get("complete", False), bool)
+    ):  # fmt: skip
+        return "end is not {reason: TEXT, complete: BOOL, learner_step: N, ...}"
+    return None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,11 +162,14 @@ class RunDir:
             return {}
         expected = "expected the JSON object the launcher writes"
         try:
-            state = json.loads(self.state_file.read_text())
-        except (OSError, ValueError) as error:
-            raise RunDirError(f"{self.state_file} is unreadable ({error}): {expected}") from None
+            state = json.loads(self.state_file.read_bytes())
+        except (OSError, ValueError, RecursionError) as error:
+            raise RunDirError(f"{self.state_file} is unreadable ({first_line(error)}): {expected}") from None
         if not isinstance(state, dict):
             raise RunDirError(f"{self.state_file} holds a JSON {type(state).__name__}: {expected}")
+        problem = _state_problem(state)
+        if problem is not None:
+            raise RunDirError(f"{self.state_file}: {problem}: {expected}")
         return state
 
     def write_state(self, state: dict[str, Any]) -> None:

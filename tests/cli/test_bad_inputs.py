@@ -8,7 +8,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
+import rerun as rr
 
+from tests.fuzzing import inputs, json_content, jsonl_content, no_content, run_property, torch_content, yaml_content
+from trail.cli import dashboard
 from trail.cli.dashboard import main as dashboard_main
 from trail.cli.demos import main as demos_main
 from trail.cli.eval import main as eval_main
@@ -20,6 +23,7 @@ from trail.config import validate_config
 from trail.learner.checkpoint import LEARNER_FILE, save_checkpoint
 from trail.learner.learner import Learner
 from trail.metrics import MetricsWriter
+from trail.recording import RECORDING_FILE, recording_stream
 from trail.rundir import RunDir
 from trail.tasks.factory import env_from_config
 
@@ -209,3 +213,77 @@ def test_bad_input_is_one_line_and_exit_2_with_nothing_written(command, argument
 
 def test_the_corpus_covers_every_command_with_at_least_40_cases():
     assert len(CASES) >= 40 and {case[0] for case in CASES} == set(COMMANDS)
+
+
+# ---- fuzzed files at the command line ---------------------------------------------------------------------------
+# (command, arguments, the file of the stopped run it reads, that file's wrong-content strategy, what it writes
+# when it succeeds). Each command either succeeds (a fuzzed file can still be a valid one) or exits 2 with one
+# line, and changes nothing on disk but its own output. trail-eval is not given a fuzzed config: a valid one can
+# ask for an episode of any length.
+CLI_FAST, CLI_SLOW = 8, 200
+NEWEST = "checkpoints/step-000000020/learner.pt"
+FUZZED = [
+    ("trail-eval", ["--run-dir", "{run}", "--episodes", "1"], NEWEST, torch_content, None),
+    ("trail-eval", ["--run-dir", "{run}", "--episodes", "1"], "run.json", json_content, None),
+    ("trail-export", ["--run-dir", "{run}", "--out", "{tmp}/p.pt"], NEWEST, torch_content, "p.pt"),
+    ("trail-plot", ["{run}", "--out", "{tmp}/p.png"], "metrics.jsonl", jsonl_content, "p.png"),
+    ("trail-plot", ["{run}", "--out", "{tmp}/p.png"], "config.yaml", yaml_content, "p.png"),
+    ("trail-dashboard", ["{run}"], RECORDING_FILE, no_content, None),
+    ("trail-experiment", ["--spec", "{run}/spec.yaml", "--out", "{tmp}/x", "--dry-run"], "spec.yaml", yaml_content,
+     None),
+]  # fmt: skip
+
+
+def _fuzz_command(command, arguments, file, content, output, stopped_run, tmp_path, capsys, monkeypatch, examples,
+                  derandomize) -> None:  # fmt: skip
+    monkeypatch.setattr(dashboard, "serve", lambda command: 0)  # a valid recording would open the viewer
+    run = tmp_path / "run"
+    shutil.copytree(stopped_run, run)
+    stream = recording_stream()
+    stream.set_sinks(rr.FileSink(str(run / RECORDING_FILE)))
+    stream.log("learner/loss", rr.Scalars(1.0))
+    stream.flush()
+    stream.disconnect()
+    shutil.copy(SPEC, run / "spec.yaml")
+    path = run / file
+    valid = path.read_bytes()
+    argv = [arg.replace("{tmp}", str(tmp_path)).replace("{run}", str(run)) for arg in arguments]
+
+    def check(data: bytes) -> None:
+        path.write_bytes(data)
+        before = _snapshot(tmp_path)
+        try:
+            code = COMMANDS[command](argv)
+            error = capsys.readouterr().err
+            assert code in (0, 2), error
+            if code == 2:
+                assert error.startswith(f"{command}: error: ") and error.count("\n") == 1, error
+                assert "Traceback" not in error, error
+            after = _snapshot(tmp_path)
+            for made in (output, f"{output}.json") if output is not None and code == 0 else ():
+                after.pop(made, None)
+            assert after == before
+        finally:
+            for made in (output, f"{output}.json") if output is not None else ():
+                (tmp_path / made).unlink(missing_ok=True)
+            path.write_bytes(valid)
+
+    run_property(check, inputs(valid, content(valid)), examples, derandomize)
+
+
+FUZZ_IDS = [f"{c[0]} {c[2]}" for c in FUZZED]
+
+
+@pytest.mark.parametrize(("command", "arguments", "file", "content", "output"), FUZZED, ids=FUZZ_IDS)
+def test_fuzzed_files_give_exit_2_and_one_line_or_a_result(command, arguments, file, content, output, stopped_run,
+                                                           tmp_path, capsys, monkeypatch):  # fmt: skip
+    _fuzz_command(command, arguments, file, content, output, stopped_run, tmp_path, capsys, monkeypatch, CLI_FAST,
+                  derandomize=True)  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("command", "arguments", "file", "content", "output"), FUZZED, ids=FUZZ_IDS)
+def test_fuzzed_files_give_exit_2_and_one_line_or_a_result_slow(command, arguments, file, content, output, stopped_run,
+                                                                tmp_path, capsys, monkeypatch):  # fmt: skip
+    _fuzz_command(command, arguments, file, content, output, stopped_run, tmp_path, capsys, monkeypatch, CLI_SLOW,
+                  derandomize=False)  # fmt: skip

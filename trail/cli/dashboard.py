@@ -40,7 +40,7 @@ def run_names(runs: Sequence[Path]) -> dict[str, Path]:
 
 
 def _check(args: argparse.Namespace) -> list[Path]:
-    from trail.recording import RECORDING_FILE
+    from trail.recording import RECORDING_FILE, RecordingError, check_recording
 
     for port in (args.port, args.grpc_port):
         if not 1 <= port <= 65535:
@@ -55,6 +55,11 @@ def _check(args: argparse.Namespace) -> list[Path]:
             raise UsageError(f"{run / 'metrics.jsonl'} does not exist: expected a run directory with metrics")
     if len(set(runs)) != len(runs):
         raise UsageError("a run directory is given twice: expected distinct runs")
+    if len(runs) == 1:
+        try:
+            check_recording(runs[0] / RECORDING_FILE)
+        except RecordingError as error:
+            raise UsageError(str(error)) from None
     return runs
 
 

@@ -181,7 +181,7 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
     import torch
 
     from trail.actors.evaluator import run_episode, summarize
-    from trail.learner.checkpoint import load_checkpoint, resolve_checkpoint
+    from trail.learner.checkpoint import load_learner_state, resolve_checkpoint
     from trail.observations import camera_keys
     from trail.rundir import RunDirError
     from trail.tasks.datasets import load_demos
@@ -189,7 +189,7 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
     from trail.tasks.factory import env_from_config
 
     file = resolve_checkpoint(args.checkpoint if args.checkpoint is not None else run.checkpoints)
-    learner = load_checkpoint(file)["learner"]
+    learner = load_learner_state(file)
     run.read_state()  # a torn run.json is refused now, not after the evaluation
     base = args.seed if args.seed is not None else config.eval.seed + FRESH_SEED_OFFSET
     env = env_from_config(evaluated.env, seed=base)

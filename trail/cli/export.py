@@ -45,7 +45,7 @@ def export(args: argparse.Namespace) -> Path:
 
     from trail.experiments.archive import config_digest
     from trail.export import ExportedPolicy, env_bounds, write_export
-    from trail.learner.checkpoint import checkpoint_step, load_checkpoint
+    from trail.learner.checkpoint import checkpoint_step, load_learner_state
     from trail.networks import actor_critic_from_config
     from trail.rundir import RunDir
     from trail.tasks.factory import env_from_config
@@ -53,7 +53,7 @@ def export(args: argparse.Namespace) -> Path:
     run = RunDir(args.run_dir)
     config = run.read_config()
     file = _checkpoint(run.path, args.checkpoint)
-    learner = load_checkpoint(file)["learner"]
+    learner = load_learner_state(file)
     env = env_from_config(config.env)
     try:
         space, low_high = env.observation_space, env_bounds(env)

@@ -283,8 +283,10 @@ def read_spec_file(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise SpecError(f"experiment spec {str(path)!r} does not exist: expected a YAML file")
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError:
+        data = yaml.safe_load(path.read_bytes())
+    except OSError as error:
+        raise SpecError(f"experiment spec {str(path)!r} cannot be read: {error.strerror}") from None
+    except (yaml.YAMLError, RecursionError):
         raise SpecError(f"experiment spec {str(path)!r} is not valid YAML") from None
     if not isinstance(data, dict):
         raise SpecError(f"experiment spec {str(path)!r}: expected a mapping with tasks, methods, seeds, budget")

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from trail.errors import first_line
 from trail.observations import CAMERA_PREFIX
 from trail.tasks import demos
 from trail.tasks.registry import make
@@ -76,18 +77,27 @@ class Staging:
         return final
 
     def load(self, split: str) -> list[demos.Episode]:
-        episodes = []
-        for path in self.files(split):
-            with np.load(path) as data:
-                episodes.append(
-                    demos.Episode(
-                        observations={k.split("/", 1)[1]: data[k] for k in data.files if k.startswith("observations/")},
-                        actions=data["actions"], rewards=data["rewards"], terminations=data["terminations"],
-                        truncations=data["truncations"], successes=data["successes"], seed=int(data["seed"]),
-                        initial_poses=json.loads(str(data["initial_poses"])), commands=data["commands"],
-                    )
-                )  # fmt: skip
-        return episodes
+        """The kept episodes of `split`; DemoError naming a staged file that is damaged or not an episode."""
+        return [self._load(path) for path in self.files(split)]
+
+    @staticmethod
+    def _load(path: Path) -> demos.Episode:
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {key: data[key] for key in data.files}
+            episode = demos.Episode(
+                observations={k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("observations/")},
+                actions=arrays["actions"], rewards=arrays["rewards"], terminations=arrays["terminations"],
+                truncations=arrays["truncations"], successes=arrays["successes"], seed=int(arrays["seed"]),
+                initial_poses=json.loads(str(arrays["initial_poses"])), commands=arrays["commands"],
+            )  # fmt: skip
+        except Exception as error:  # a damaged zip, a missing array, a torn header: open-ended, like any decoder's
+            raise demos.DemoError(f"staged episode {path} cannot be read ({first_line(error)}); remove it to record "
+                                  "that episode again") from None  # fmt: skip
+        problem = demos.episode_problem(episode)
+        if problem is not None:
+            raise demos.DemoError(f"staged episode {path} is not an episode: {problem}; remove it to record it again")
+        return episode
 
     def clear(self) -> None:
         shutil.rmtree(self.path, ignore_errors=True)
@@ -123,6 +133,13 @@ class TeleopSession:
         self.view_size = view_size
         render = {"render_mode": "rgb_array", "render_size": view_size} if view_size else {}
         self.env = make(task, **self.variant, **render).unwrapped
+        for split in wanted:
+            for index, episode in enumerate(self.kept[split.name]):
+                problem = demos.space_problem(episode, self.env.observation_space, self.env.action_space)
+                if problem is not None:
+                    self.env.close()
+                    raise demos.DemoError(f"{self.staging.files(split.name)[index]} was not recorded on {task} with "
+                                          f"variant {self.variant}: {problem}")  # fmt: skip
         self.mapper = CommandMapper(self.env)
         self.period = self.mapper.period
         self._next_seed = {
