@@ -1,12 +1,14 @@
 """`trail-launch --backend ray` joining a simulated two-node cluster (two raylets on loopback, token auth):
 actors on the node without the learner send their chunks through the replay owner; when that node's raylet
-is killed mid-run they come back on the surviving node and the run completes. Slow: the test docs/cluster.md
-rests on."""
+is killed mid-run the launcher reports each within DETECT_SECONDS, they come back on the surviving node and step
+there, and the run stops cleanly. Slow: the test docs/cluster.md rests on."""
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
+import re
 import secrets
 import signal
 import subprocess
@@ -24,6 +26,24 @@ from trail.metrics import read_metrics
 pytest.importorskip("ray", reason=reason("ray"))
 pytestmark = pytest.mark.slow
 HELPER = Path(__file__).with_name("two_node_cluster.py")
+DETECT_SECONDS = 10.0  # from the kill to the launcher's line on each lost actor (docs/cluster.md)
+
+
+def _back_on_head(run: Path, actor_id: int, head: str) -> bool:
+    """Whether actor `actor_id`'s log shows it writing to the head's shared memory after it wrote remotely."""
+    log = (run / "logs" / f"actor-{actor_id}.log").read_text()
+    remote = log.find(f"chunks go to the replay owner on node {head}")
+    return remote >= 0 and log.find("replay: the shared memory of this node", remote) > remote
+
+
+def _ended_at(log: Path) -> dict[str, float]:
+    """When the launcher first reported each role as ended (its log's local timestamps, as epoch seconds)."""
+    found: dict[str, float] = {}
+    for line in log.read_text().splitlines():
+        match = re.match(r"launcher (\S+ \S+) INFO (actor-\d+|evaluator) ended", line)
+        if match and match[2] not in found:
+            found[match[2]] = datetime.datetime.strptime(match[1], "%Y-%m-%d %H:%M:%S,%f").timestamp()
+    return found
 
 
 def _under(pid: int, root: int) -> bool:
@@ -51,7 +71,8 @@ def test_actors_on_a_second_node_come_back_on_the_first_when_its_raylet_is_kille
         process = subprocess.Popen(
             [sys.executable, "-m", "trail.cli.launch", "--backend", "ray", "--address", info["address"], "--config",
              CI, "--actors", "2", "--run-dir", str(run), "--set", "launch.actor_placement=apart", "--set",
-             "launch.max_learner_steps=200", "--set", "launch.learner_cpus=3", "--set", "launch.actor_cpus=0.5"],
+             "launch.max_learner_steps=1000000", "--set", "launch.max_wall_seconds=900", "--set",
+             "launch.learner_cpus=3", "--set", "launch.actor_cpus=0.5"],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
         try:
@@ -65,18 +86,22 @@ def test_actors_on_a_second_node_come_back_on_the_first_when_its_raylet_is_kille
             assert {ip for ip, _, _ in sockets} <= LOOPBACK, sorted(sockets)
             killed_at = time.time()
             os.kill(info["worker_raylet"], signal.SIGKILL)
-            output, _ = process.communicate(timeout=600)
+            # Decided by events, not by how fast the learner is: both actors back on the head and stepping there.
+            wait_for(lambda: all(_back_on_head(run, a, info["head_node"]) for a in (0, 1)), process,
+                     "both actors back on the head", timeout=300)  # fmt: skip
+            stepped = lambda: {r["actor_id"] for r in read_metrics(run / "metrics.jsonl", "actor")  # noqa: E731
+                               if r["time"] > killed_at + 1.0 and r["actor_steps"] > 0}  # fmt: skip
+            wait_for(lambda: stepped() == {0, 1}, process, "both actors stepping after the kill", timeout=300)
+            process.send_signal(signal.SIGINT)
+            output, _ = process.communicate(timeout=300)
         finally:
             process.kill()
         assert process.returncode == 0, output
         end = json.loads((run / "run.json").read_text())["end"]
-        assert end["complete"] is True and end["learner_step"] == 200, end
-        for actor_id in (0, 1):
-            log = (run / "logs" / f"actor-{actor_id}.log").read_text()
-            remote = log.index(f"chunks go to the replay owner on node {info['head_node']}")
-            assert log.index("replay: the shared memory of this node", remote) > remote  # came back on the head
-        after = [r for r in read_metrics(run / "metrics.jsonl", "actor") if r["time"] > killed_at + 1.0]
-        assert {r["actor_id"] for r in after if r["actor_steps"] > 0} == {0, 1}
+        assert end["reason"] == "SIGINT received" and end["code"] == 0, end
+        reported = _ended_at(run / "logs" / "launcher.log")
+        for actor_id in (0, 1):  # each lost role reported within the bound docs/cluster.md states
+            assert reported[f"actor-{actor_id}"] - killed_at <= DETECT_SECONDS, (reported, killed_at, output)
     finally:
         cluster.stdin.close()
         cluster.wait(120)

@@ -19,8 +19,10 @@ from ray.cluster_utils import Cluster
 def main() -> None:
     head_cpus, worker_cpus = int(sys.argv[1]), int(sys.argv[2])
     loopback = {"node_ip_address": "127.0.0.1"}
+    # The node-failure detection docs/cluster.md recommends: a raylet silent for 3 checks 1 s apart is dead.
+    detection = {"health_check_period_ms": 1000, "health_check_failure_threshold": 3}
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": head_cpus, "include_dashboard": False,
-                                                             **loopback})  # fmt: skip
+                                                             "_system_config": detection, **loopback})  # fmt: skip
     worker = cluster.add_node(num_cpus=worker_cpus, **loopback)
     cluster.wait_for_nodes()
     raylet = worker.all_processes[ray_constants.PROCESS_TYPE_RAYLET][0].process.pid

@@ -39,6 +39,7 @@ from trail.status import StatusDisplay
 
 # Passed to every worker so a cluster node renders and threads as this machine does.
 _WORKER_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "OMP_WAIT_POLICY")
+_RESTART_SECONDS = 60.0  # a worker Ray has not brought back by then is replaced by a new one
 
 
 def needed_cpus(config: Config) -> float:
@@ -80,6 +81,7 @@ class RayLauncher(Supervisor):
         self.workers: dict[str, Any] = {}
         self.calls: dict[str, Any] = {}  # role name -> ObjectRef of its running entry point
         self.pids: dict[str, int] = {}
+        self.restarting: dict[str, tuple[Any, float]] = {}  # role -> (its worker's pid probe, when to give up)
         self.interrupts = 0
         self.replay_owner = self.group = self.flags = self.stop = None
         self.recorder: Any = None
@@ -235,33 +237,47 @@ class RayLauncher(Supervisor):
         return self._failure("learner", f"ended ({how or 'returned'})")
 
     def _restart_dead(self) -> None:
+        """Report every role whose call has ended, all in the same poll, then start each again once Ray says
+        whether its worker came back. Nothing here waits: one slow restart must not hide another loss (a lost
+        node takes several roles at once), nor keep the loop from the learner, the budget and the signals."""
         for name in list(self.calls):
-            if name == "learner":
+            if name == "learner" or name in self.restarting:
                 continue
             ended, how = self._finished(name)
             if not ended:
                 continue
             reason = self._failure(name, f"ended ({how or 'returned'})")
             self._say(f"{reason}; restarting it (start {self.starts.get(name, 0) + 1})")
-            if self._dead_for_good(name):
-                del self.workers[name]  # out of restarts: a new worker takes the role
+            self.restarting[name] = (self.workers[name].pid.remote(), time.monotonic() + _RESTART_SECONDS)
+            self.started_at.pop(name, None)  # not watched for stalls until it starts again
+        for name, (probe, deadline) in list(self.restarting.items()):
+            back = self._came_back(name, probe, deadline)
+            if back is None:
+                continue
+            del self.restarting[name]
+            if not back:
+                del self.workers[name]  # out of restarts (or never back): a new worker takes the role
             if name == "evaluator":
                 self._start_evaluator()
             else:
                 self._start_actor(int(name.split("-")[1]))
 
-    def _dead_for_good(self, name: str) -> bool:
-        """Whether the worker is out of restarts (else Ray brings a new process up behind the same handle)."""
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                ray.get(self.workers[name].pid.remote(), timeout=10)
+    def _came_back(self, name: str, probe: Any, deadline: float) -> bool | None:
+        """Whether role `name`'s worker is up again (Ray restarts it up to launch.max_restarts times), is gone
+        for good (False), or is not known yet (None; probed again on the next poll)."""
+        ready, _ = ray.wait([probe], timeout=0)
+        if not ready:
+            return False if time.monotonic() > deadline else None
+        try:
+            ray.get(ready[0])
+            return True
+        except ray.exceptions.ActorDiedError:
+            return False
+        except ray.exceptions.RayError:  # restarting: unavailable for now
+            if time.monotonic() > deadline:
                 return False
-            except ray.exceptions.ActorDiedError:
-                return True
-            except ray.exceptions.RayError:  # restarting: unavailable for now
-                time.sleep(0.5)
-        return True
+            self.restarting[name] = (self.workers[name].pid.remote(), deadline)
+            return None
 
     def _kill(self, name: str) -> None:
         ray.kill(self.workers[name], no_restart=False)  # Ray brings the worker back; its `run` call fails
