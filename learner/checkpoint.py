@@ -78,8 +78,7 @@ def _read_manifest(path: Path) -> dict[str, Any]:
     try:
         manifest = json.loads(file.read_bytes())
     except (OSError, ValueError, RecursionError) as error:
-        reason = type(error).__name__ if isinstance(error, RecursionError) else str(error).splitlines()[0]
-        raise CheckpointError(f"{file} is unreadable ({reason}): {expected}") from None
+        raise CheckpointError(f"{file} is unreadable ({first_line(error)}): {expected}") from None
     files = manifest.get("files") if isinstance(manifest, dict) else None
     if not isinstance(files, dict) or not all(
         isinstance(name, str) and "/" not in name and name not in ("", ".", "..")
@@ -279,10 +278,12 @@ def _tensors(value: Any) -> bool:
 def _learner_problem(learner: dict[str, Any]) -> str | None:
     """What in a checkpoint's learner state does not have the shape `Learner.state_dict` gives it, if anything."""
     for key in ("steps", "param_version"):
-        if type(learner.get(key)) is not int or learner[key] < 0:
-            return f"its learner {key} is {learner.get(key)!r}, expected an integer >= 0"
+        value = learner.get(key)
+        if type(value) is not int or value < 0:
+            shown = value if type(value) is int else f"a {type(value).__name__}"
+            return f"its learner {key} is {shown}, expected an integer >= 0"
     if not isinstance(learner.get("method"), str | None):
-        return f"its learner method is {learner['method']!r}, expected a name"
+        return f"its learner method is a {type(learner['method']).__name__}, expected a name"
     for key in ("networks", "target"):
         if not _tensors(learner.get(key)):
             return f"its learner {key} is not a dict of named tensors"

@@ -105,8 +105,8 @@ def _check_table(path: Path, name: str, storage: EpisodeStorage, arrays: dict[st
         raise _refuse(path, f"table {name!r} has a commit log of shape {shape}, expected {storage._commit_log.shape}"
                             f" (capacity {storage.capacity})")  # fmt: skip
     if control.shape != storage._control.shape or control.dtype != np.int64 or (control < 0).any():
-        raise _refuse(path, f"table {name!r} has counters {control.tolist()}: expected {len(storage._control)} "
-                            "non-negative integers")  # fmt: skip
+        raise _refuse(path, f"table {name!r} has counters of {control.dtype} {control.shape}: expected "
+                            f"{len(storage._control)} non-negative int64")  # fmt: skip
     if (commit_log < 0).any() or (commit_log[:, 1] > storage.capacity).any():
         raise _refuse(path, f"table {name!r} has a commit log outside its capacity {storage.capacity}")
     rows = min(int(control[0]), storage.capacity)
@@ -134,6 +134,6 @@ def _check_sampler(path: Path, reference: dict[str, np.ndarray], saved: dict[str
         if got.dtype.kind == "f" and not (np.isfinite(got).all() and (got >= 0).all()):
             raise _refuse(path, f"sampler {key} holds negative or non-finite priorities")
     try:
-        np.random.default_rng().bit_generator.state = json.loads(bytes(saved["generator"]).decode())
+        np.random.default_rng().bit_generator.state = json.loads(bytes(saved["generator"]).decode())  # PCG64
     except (ValueError, TypeError, KeyError, RecursionError) as error:
         raise _refuse(path, f"its sampler's random generator state is unreadable ({type(error).__name__})") from None

@@ -69,7 +69,7 @@ def _state_problem(state: dict[str, Any]) -> str | None:
         return "starts is not {role: count}"
     for key in ("wall_seconds", "resumes"):
         if key in state and not _number(state[key]):
-            return f"{key} is {state[key]!r}, expected a number >= 0"
+            return f"{key} is {str(state[key])[:40]!r}, expected a number >= 0"
     end = state.get("end")
     if end is not None and not (
         isinstance(end, dict) and isinstance(end.get("reason", ""), str)
