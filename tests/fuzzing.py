@@ -120,14 +120,16 @@ def _hdf5_names(valid: bytes) -> list[str]:
 
 
 def _hdf5_edit(valid: bytes, name: str, edit: str) -> bytes:
+    """`valid` with dataset `name` removed, retyped, cut short by one element, or replaced by text."""
     buffer = io.BytesIO(valid)
     with h5py.File(buffer, "r+") as file:
-        old = file[name][()]
+        old = np.asarray(file[name][()])
         del file[name]
         if edit == "retyped":
-            file[name] = np.asarray(old).astype(np.float64 if np.asarray(old).dtype.kind != "f" else np.int8)
+            numeric = old.dtype.kind in "biuf"
+            file[name] = old.astype(np.int8 if old.dtype.kind == "f" else np.float64) if numeric else np.zeros(3)
         elif edit == "reshaped":
-            file[name] = np.asarray(old).reshape(-1)[:-1] if np.asarray(old).size else np.zeros(3)
+            file[name] = old.reshape(-1)[:-1] if old.size and old.dtype.kind in "biuf" else np.zeros(3)
         elif edit == "text":
             file[name] = "text"
     return buffer.getvalue()
