@@ -494,9 +494,9 @@ def _raw_problem(value: Any, space: gym.Space, where: str) -> str | None:
 
 def episode_problem(episode: Episode) -> str | None:
     """Why `episode` is not a whole one (T actions, rewards and flags, T + 1 observations and successes), if so."""
-    steps = len(episode.actions)
-    if episode.actions.ndim != 2 or steps == 0:
+    if episode.actions.ndim != 2 or len(episode.actions) == 0:
         return f"its actions have shape {episode.actions.shape}, expected (steps, action dims) with steps >= 1"
+    steps = len(episode.actions)
     for name in ("rewards", "terminations", "truncations"):
         if getattr(episode, name).shape != (steps,):
             return f"its {name} have shape {getattr(episode, name).shape}, expected ({steps},) for {steps} actions"

@@ -62,7 +62,7 @@ def jsonl_content(valid: bytes) -> st.SearchStrategy[bytes]:
 
 def yaml_content(valid: bytes) -> st.SearchStrategy[bytes]:
     tree = yaml.safe_load(valid)
-    deep = st.integers(1, 5000).map(lambda n: b"[" * n + b"]" * n)
+    deep = st.sampled_from([2, 50, 400]).map(lambda n: b"[" * n + b"]" * n)  # deeper: one regression case (slow)
     tricky = st.sampled_from(
         [b"a: &x [*x]", b"!!python/object:os.system {}", b"\xff\xfe\x00", b"a: b: c", b"- !!binary x"]
     )

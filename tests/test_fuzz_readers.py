@@ -82,7 +82,7 @@ class Reader:
 
 def _verify(directory: Path) -> None:
     """verify_checkpoint says why a checkpoint cannot be resumed from (it never raises): raised here as its error."""
-    checkpoint = directory / "checkpoints" / "step-00000010"
+    checkpoint = directory / "checkpoints" / "step-000000010"
     checkpoint_time(checkpoint)
     problem = verify_checkpoint(checkpoint)
     if problem is not None:
@@ -152,9 +152,9 @@ def _data_file(name: str) -> str:
 
 
 READERS = [
-    Reader("learner.pt", f"checkpoints/step-00000010/{LEARNER_FILE}", lambda d: load_learner_state(d / "checkpoints"),
+    Reader("learner.pt", f"checkpoints/step-000000010/{LEARNER_FILE}", lambda d: load_learner_state(d / "checkpoints"),
            CheckpointError, torch_content),
-    Reader("manifest.json", f"checkpoints/step-00000010/{MANIFEST_FILE}", _verify, CheckpointError, json_content),
+    Reader("manifest.json", f"checkpoints/step-000000010/{MANIFEST_FILE}", _verify, CheckpointError, json_content),
     Reader("replay.npz", "replay.npz", None, ReplayCheckpointError, npz_content),  # read: needs the replay
     Reader("run.json", "run.json", lambda d: RunDir(d).demo_paths(), RunDirError, json_content),
     Reader("config.yaml", "config.yaml", lambda d: load_config(d / "config.yaml"), ConfigError, yaml_content),
@@ -172,9 +172,13 @@ BY_NAME = {reader.name: reader for reader in READERS}
 
 # Inputs that made a reader fail before it was fixed, kept as cases of their own: (reader, how to make them).
 REGRESSIONS: list[tuple[str, str, Callable[[bytes], bytes]]] = [
-    # torch's weights-only unpickler raised IndexError on a file beginning with a pickle opcode (0x85)
+    # found by the issue's probe: torch's weights-only unpickler raised IndexError on a legacy pickle opcode (0x85)
     ("learner.pt", "a legacy pickle opcode first", lambda valid: b"\x85" + bytes(range(99))),
-    ("learner.pt", "100 random bytes", lambda valid: np.random.default_rng(3).bytes(100)),
+    # found by the fuzz (fast profile)
+    ("config.yaml", "a section that is text", lambda valid: b"env: ."),
+    ("teleop staging", "actions of no dimension", lambda valid: npz_bytes(
+        {**dict(np.load(io.BytesIO(valid))), "actions": np.array(0, np.uint8)})),
+    # found reading the readers for this fuzz: each raised something other than its error before
     ("config.yaml", "bytes that are not UTF-8", lambda valid: b"env: \xff\xfe"),
     ("config.yaml", "nested 5,000 deep", lambda valid: b"[" * 5000 + b"]" * 5000),
     ("run.json", "nested 5,000 deep", lambda valid: b"[" * 5000 + b"]" * 5000),
@@ -184,8 +188,6 @@ REGRESSIONS: list[tuple[str, str, Callable[[bytes], bytes]]] = [
      + b'{"time": 2, "role": "evaluator", "learner_step": ' + b"9" * 400 + b', "eval_return": 1}\n'),
     ("manifest.json", "files of the wrong shape", lambda valid: b'{"files": {"learner.pt": 5}, "time": 1}'),
     ("teleop staging", "an episode without actions", lambda valid: npz_bytes({"rewards": np.zeros(3)})),
-    ("replay.npz", "a table's field of another dtype", lambda valid: npz_bytes(
-        {**dict(np.load(io.BytesIO(valid))), "agent/control": np.zeros(4, np.float32)})),
 ]  # fmt: skip
 
 

@@ -55,7 +55,14 @@ class Config(Section):
                 data = {**data, "env": env}
         if not isinstance(replay, dict) or replay.get("constraint_frames") is not None:
             return data
-        length = env.episode_length if isinstance(env, EnvConfig) else env.get("episode_length")
+        # env may be anything here (a mistyped section): EnvConfig's own validation refuses what is not a mapping
+        length = (
+            env.episode_length
+            if isinstance(env, EnvConfig)
+            else env.get("episode_length")
+            if isinstance(env, dict)
+            else None
+        )
         if not isinstance(length, int) or isinstance(length, bool) or length <= 0:
             length = EnvConfig.model_fields["episode_length"].default  # a bad length is refused by EnvConfig
         return {**data, "replay": {**replay, "constraint_frames": early_frames_for(length)}}
