@@ -247,7 +247,9 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     file = resolve_checkpoint(path)
     try:
         if not zipfile.is_zipfile(file):  # torch.save writes zip; the legacy pickle format is never ours
-            raise CheckpointError(f"checkpoint {file} is not a torch zip file (what torch.save writes)")
+            raise CheckpointError(
+                f"checkpoint {file} cannot be loaded: it is not a torch zip file (what torch.save writes)"
+            )
         state = torch.load(file, map_location="cpu", weights_only=True)
     except CheckpointError:
         raise

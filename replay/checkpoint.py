@@ -100,10 +100,10 @@ def _check_table(path: Path, name: str, storage: EpisodeStorage, arrays: dict[st
     if f"{prefix}control" not in arrays:
         raise _refuse(path, f"it has no table {name!r}")
     control, commit_log = arrays[f"{prefix}control"], arrays.get(f"{prefix}commit_log")
-    if commit_log is None or commit_log.shape != storage._commit_log.shape or commit_log.dtype != np.int64:
-        shape = None if commit_log is None else commit_log.shape
-        raise _refuse(path, f"table {name!r} has a commit log of shape {shape}, expected {storage._commit_log.shape}"
-                            f" (capacity {storage.capacity})")  # fmt: skip
+    if commit_log is None or commit_log.ndim != 2 or commit_log.dtype != np.int64:
+        raise _refuse(path, f"table {name!r} has no commit log of int64 (start, frames) pairs")
+    if commit_log.shape != storage._commit_log.shape:
+        raise _refuse(path, f"table {name!r} has capacity {len(commit_log)}, expected {storage.capacity}")
     if control.shape != storage._control.shape or control.dtype != np.int64 or (control < 0).any():
         raise _refuse(path, f"table {name!r} has counters of {control.dtype} {control.shape}: expected "
                             f"{len(storage._control)} non-negative int64")  # fmt: skip

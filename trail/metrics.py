@@ -1,5 +1,8 @@
 """metrics.jsonl: one flat JSON object per line, appended by every process of a run.
 
+A row's values are numbers, booleans, null (a NaN or infinity is written as null) and lists of numbers; text
+only under ``role`` (who wrote it) and ``media`` (the media file it names). A reader skips any other row.
+
 Each row is one ``write`` of one line to a file opened with O_APPEND, under an flock, so rows from
 concurrent processes never interleave; a reader skips a torn last line (a process killed mid-write), and
 the next writer ends that line before its first row. A resume moves the rows of the work it redoes (written
