@@ -55,7 +55,14 @@ class Config(Section):
                 data = {**data, "env": env}
         if not isinstance(replay, dict) or replay.get("constraint_frames") is not None:
             return data
-        length = env.episode_length if isinstance(env, EnvConfig) else env.get("episode_length")
+        # env may be anything here (a mistyped section): EnvConfig's own validation refuses what is not a mapping
+        length = (
+            env.episode_length
+            if isinstance(env, EnvConfig)
+            else env.get("episode_length")
+            if isinstance(env, dict)
+            else None
+        )
         if not isinstance(length, int) or isinstance(length, bool) or length <= 0:
             length = EnvConfig.model_fields["episode_length"].default  # a bad length is refused by EnvConfig
         return {**data, "replay": {**replay, "constraint_frames": early_frames_for(length)}}
@@ -158,11 +165,15 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         what = "is a directory" if path.is_dir() else "does not exist"
         raise ConfigError(f"config file {str(path)!r} {what}: expected a YAML file")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_bytes())  # bytes: PyYAML reads the encoding and refuses what is not text
+    except OSError as error:
+        raise ConfigError(f"config file {str(path)!r} cannot be read: {error.strerror}") from None
     except yaml.YAMLError as error:
         mark = getattr(error, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"config file {str(path)!r} is not valid YAML{where}") from None
+    except RecursionError:
+        raise ConfigError(f"config file {str(path)!r} nests too deeply: expected a mapping of sections") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

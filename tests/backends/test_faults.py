@@ -16,7 +16,13 @@ from pathlib import Path
 import pytest
 
 from tests.backends.runs import CI, ROOT, launch, left_in_shm, shm_entries, wait_for
-from trail.learner.checkpoint import latest_checkpoint, list_checkpoints, newest_good_checkpoint, verify_checkpoint
+from trail.learner.checkpoint import (
+    checkpoint_step,
+    latest_checkpoint,
+    list_checkpoints,
+    newest_good_checkpoint,
+    verify_checkpoint,
+)
 from trail.metrics import read_metrics, superseded_file
 
 pytestmark = pytest.mark.slow
@@ -115,12 +121,41 @@ def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(t
             assert verify_checkpoint(checkpoint) is None  # a kill never leaves a half-written step-<n>
     stale = _staging(run)  # the last kill's staging directory, unless the write had just finished
     assert kills == 4
-    resumed = _finish("--resume", str(run), *common[:2], "--set", "launch.max_learner_steps=200")
+    # The four kills land wherever the learner's speed puts them (past step 200 on a fast machine): finish at
+    # least 50 steps past the newest checkpoint they left, not at a fixed step.
+    newest = latest_checkpoint(run / "checkpoints")
+    target = max(200, (checkpoint_step(newest) if newest is not None else 0) + 50)
+    resumed = _finish("--resume", str(run), *common[:2], "--set", f"launch.max_learner_steps={target}")
     assert resumed.returncode == 0, resumed.stdout + resumed.stderr
     assert ("left by a checkpoint writer that was killed" in resumed.stdout) == bool(stale) and _staging(run) == []
     assert newest_good_checkpoint(run / "checkpoints") == latest_checkpoint(run / "checkpoints")
     steps = _learner_steps(run)
-    assert steps == sorted(set(steps)) and steps[-1] == 200
+    assert steps == sorted(set(steps)) and steps[-1] == target
+    assert left_in_shm(before) == set()
+
+
+def test_a_stopped_evaluator_is_reported_then_restarted_and_evaluates_again(tmp_path):
+    run, before = tmp_path / "run", shm_entries()
+    stall = ["--set", "launch.stall_seconds=10", "--set", "launch.stall_restart_seconds=20"]
+    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000", *stall)
+    evaluations = lambda: [r for r in read_metrics(run / "metrics.jsonl") if r["role"] == "evaluator"]  # noqa: E731
+    try:
+        wait_for(evaluations, process, "an evaluator row")
+        stopped = _pids(run)["evaluator"]
+        os.kill(stopped, signal.SIGSTOP)
+        started = lambda: json.loads((run / "run.json").read_text())["starts"].get("evaluator", 0)  # noqa: E731
+        wait_for(lambda: started() == 2, process, "the evaluator started again", timeout=120)
+        rows_then = len(evaluations())
+        wait_for(lambda: len(evaluations()) > rows_then, process, "an evaluation after the restart", timeout=300)
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=120)
+    finally:
+        process.kill()
+    assert process.returncode == 0, output
+    assert re.search(r"evaluator has shown no sign of life for 1[01] s \(launch.stall_seconds = 10", output), output
+    assert "evaluator silent for" in output and "killing it to start it again" in output
+    assert "actor-0 has shown no sign of life" not in output
+    assert _pids(run)["evaluator"] != stopped
     assert left_in_shm(before) == set()
 
 
