@@ -89,8 +89,8 @@ def test_a_role_that_fails_reaches_the_launcher_s_stderr_as_one_line(tmp_path):
     assert resumed.returncode == 1
     lines = resumed.stderr.strip().splitlines()
     assert len(lines) == 1, resumed.stderr
-    assert lines[0].startswith("trail-launch: error: the learner exited with code 1: OSError: "), lines[0]
-    assert "truncated" in lines[0]  # the cause, as h5py gave it
+    assert lines[0].startswith("trail-launch: error: the learner exited with code 1: DemoError: "), lines[0]
+    assert "cannot be read: OSError: " in lines[0] and "truncated" in lines[0]  # the dataset, and h5py's cause
     assert lines[0].endswith(f"(see {run / 'logs' / 'learner.log'})")
 
 
