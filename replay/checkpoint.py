@@ -73,12 +73,19 @@ def load_replay(replay: LocalReplay, path: str | Path) -> None:
         raise ReplayCheckpointError(f"replay checkpoint {path} is unreadable: {first_line(error)}") from None
     fmt = arrays.get("format")
     if fmt is None or fmt.shape != () or fmt.dtype.kind not in "iu" or int(fmt) != FORMAT:
-        raise ReplayCheckpointError(f"replay checkpoint {path} has format {fmt}, expected {FORMAT}")
+        shown = "none" if fmt is None else int(fmt) if fmt.shape == () and fmt.dtype.kind in "iu" else fmt.dtype
+        raise ReplayCheckpointError(f"replay checkpoint {path} has format {shown}, expected {FORMAT}")
     for name, storage in replay.tables.items():
         _check_table(path, name, storage, arrays)
     sampler_state = {k[len("sampler/") :]: v for k, v in arrays.items() if k.startswith("sampler/")}
-    if sampler_state and replay._sampler is not None:
-        _check_sampler(path, replay.sampler.state(), sampler_state)
+    if sampler_state:
+        before = replay.sampler.state()
+        _check_sampler(path, before, sampler_state)
+        try:  # the sampler first: its indices can still disagree with each other, and then it is put back
+            replay.sampler.load_state(sampler_state)
+        except (ValueError, IndexError, KeyError, TypeError, OverflowError) as error:
+            replay.sampler.load_state(before)
+            raise _refuse(path, f"its sampler state is inconsistent ({first_line(error)})") from None
     for name, storage in replay.tables.items():
         prefix = f"{name}/"
         for field, array in storage.arrays.items():
@@ -86,8 +93,6 @@ def load_replay(replay: LocalReplay, path: str | Path) -> None:
             array[: len(saved)] = saved
         storage._commit_log[:] = arrays[f"{prefix}commit_log"]
         storage._control[:] = arrays[f"{prefix}control"]
-    if sampler_state:
-        replay.sampler.load_state(sampler_state)
 
 
 def _refuse(path: Path, what: str) -> ReplayCheckpointError:
