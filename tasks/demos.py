@@ -27,7 +27,6 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 from minari import __version__ as minari_version
@@ -36,6 +35,7 @@ from minari.dataset.minari_storage import MinariStorage
 
 from trail.errors import first_line
 from trail.tasks.env import ManipulationEnv
+from trail.tasks.episode_checks import episode_problem, raw_problem
 from trail.tasks.experts import scripted_expert
 from trail.tasks.registry import gym_id, make, resolve
 
@@ -435,7 +435,7 @@ def load_episodes(
         ours = isinstance(storage.metadata.get("trail_task"), str)
         episodes = []
         for data, meta in zip(storage.get_episodes(indices), metadata, strict=True):
-            problem = _raw_problem(data["observations"], storage.observation_space, "observations") or _raw_problem(
+            problem = raw_problem(data["observations"], storage.observation_space, "observations") or raw_problem(
                 data["actions"], storage.action_space, "actions"
             )
             if problem is not None:
@@ -472,58 +472,6 @@ def _episode(data: Mapping[str, Any], meta: Mapping[str, Any], observations: Cal
         initial_poses=poses,
         commands=_commands(meta),
     )
-
-
-def _raw_problem(value: Any, space: gym.Space, where: str) -> str | None:
-    """Why a dataset's stored `value` (stacked over an episode's steps) is not of `space`, if it is not."""
-    if isinstance(space, gym.spaces.Dict):
-        if not isinstance(value, Mapping) or set(value) != set(space.spaces):
-            got = sorted(value) if isinstance(value, Mapping) else type(value).__name__
-            return f"{where} has keys {got}, its observation space {sorted(space.spaces)}"
-        return next((p for k, s in space.spaces.items() if (p := _raw_problem(value[k], s, f"{where}/{k}"))), None)
-    if isinstance(space, gym.spaces.Box):
-        array = np.asarray(value) if isinstance(value, np.ndarray | list) else None
-        if array is None or array.ndim != len(space.shape) + 1 or array.shape[1:] != space.shape:
-            shape = None if array is None else array.shape
-            return f"{where} has shape {shape}, expected (steps, {', '.join(map(str, space.shape))})"
-        if array.dtype.kind not in "biuf" or (np.issubdtype(space.dtype, np.integer) and array.dtype.kind == "f"):
-            return f"{where} has dtype {array.dtype}, expected {space.dtype}"
-        return None
-    return f"{where} is of a {type(space).__name__} space, which TRAIL does not read"
-
-
-def episode_problem(episode: Episode) -> str | None:
-    """Why `episode` is not a whole one (T actions, rewards and flags, T + 1 observations and successes), if so."""
-    if episode.actions.ndim != 2 or len(episode.actions) == 0:
-        return f"its actions have shape {episode.actions.shape}, expected (steps, action dims) with steps >= 1"
-    steps = len(episode.actions)
-    for name in ("rewards", "terminations", "truncations"):
-        if getattr(episode, name).shape != (steps,):
-            return f"its {name} have shape {getattr(episode, name).shape}, expected ({steps},) for {steps} actions"
-    if episode.successes.shape != (steps + 1,):
-        return f"its successes have shape {episode.successes.shape}, expected ({steps + 1},)"
-    if not np.isfinite(episode.actions).all() or not np.isfinite(episode.rewards).all():
-        return "its actions or rewards are not all finite"
-    for key, value in episode.observations.items():
-        if value.ndim < 1 or len(value) != steps + 1:
-            return f"its observation {key!r} has shape {value.shape}, expected ({steps + 1}, ...)"
-    if episode.commands is not None and episode.commands.shape not in ((steps, 5), (0, 5)):
-        return f"its commands have shape {episode.commands.shape}, expected ({steps}, 5)"
-    return None
-
-
-def space_problem(episode: Episode, observation_space: gym.spaces.Dict, action_space: gym.Space) -> str | None:
-    """Why `episode` does not fit an env with these spaces (keys, shapes, dtypes), if it does not."""
-    theirs, ours = set(episode.observations), set(observation_space.spaces)
-    if theirs != ours:
-        return f"its observations have keys {sorted(theirs)}, the env's {sorted(ours)}"
-    for key, space in observation_space.spaces.items():
-        value = episode.observations[key]
-        if value.shape[1:] != space.shape or value.dtype.kind != np.dtype(space.dtype).kind:  # float32 or 64: alike
-            return f"its observation {key!r} is {value.dtype} {value.shape[1:]}, the env's {space.dtype} {space.shape}"
-    if episode.actions.shape[1:] != action_space.shape:
-        return f"its actions have shape {episode.actions.shape[1:]}, the env's {action_space.shape}"
-    return None
 
 
 def load_initial_states(dataset: str | Path) -> list[dict[str, list[float]]]:

@@ -21,6 +21,7 @@ import numpy as np
 from trail.errors import first_line
 from trail.observations import CAMERA_PREFIX
 from trail.tasks import demos
+from trail.tasks.episode_checks import episode_problem, space_problem
 from trail.tasks.registry import make
 from trail.teleop.commands import Command, CommandMapper
 
@@ -94,7 +95,7 @@ class Staging:
         except Exception as error:  # a damaged zip, a missing array, a torn header: open-ended, like any decoder's
             raise demos.DemoError(f"staged episode {path} cannot be read ({first_line(error)}); remove it to record "
                                   "that episode again") from None  # fmt: skip
-        problem = demos.episode_problem(episode)
+        problem = episode_problem(episode)
         if problem is not None:
             raise demos.DemoError(f"staged episode {path} is not an episode: {problem}; remove it to record it again")
         return episode
@@ -135,7 +136,7 @@ class TeleopSession:
         self.env = make(task, **self.variant, **render).unwrapped
         for split in wanted:
             for index, episode in enumerate(self.kept[split.name]):
-                problem = demos.space_problem(episode, self.env.observation_space, self.env.action_space)
+                problem = space_problem(episode, self.env.observation_space, self.env.action_space)
                 if problem is not None:
                     self.env.close()
                     raise demos.DemoError(f"{self.staging.files(split.name)[index]} was not recorded on {task} with "
