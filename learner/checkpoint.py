@@ -294,3 +294,14 @@ def _learner_problem(learner: dict[str, Any]) -> str | None:
     if not isinstance(learner.get("optimizers", {}), dict):
         return "its optimizer states are not a dict"
     return None
+
+
+def load_into(module: torch.nn.Module, state: dict[str, torch.Tensor], file: str | Path) -> None:
+    """`module.load_state_dict(state)`, or a CheckpointError naming the first tensor that does not fit the module
+    (missing, unexpected, or of another shape): torch's own first line names only the module."""
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as error:
+        details = [line.strip() for line in str(error).splitlines()[1:] if line.strip()]
+        reason = details[0][:200] if details else first_line(error)
+        raise CheckpointError(f"checkpoint {file} does not fit the run's config: {reason}") from None

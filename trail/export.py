@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -86,7 +87,11 @@ def write_export(module: ExportedPolicy, space: gym.spaces.Dict, out: Path, extr
     example = example_observation(space)
     staging = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     try:
-        with torch.no_grad():
+        # torch 2.13 marks torch.jit.trace and the TorchScript-based ONNX exporter deprecated; the files they write
+        # are what the sidecar promises and load as before, so the warning would only alarm the user.
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.filterwarnings("ignore", message="Constant folding - Only steps=1")  # the exporter's own note
             if kind == "torchscript":
                 traced = torch.jit.trace(module, (example,), strict=False, check_trace=False)
                 traced.save(str(staging))

@@ -51,7 +51,17 @@ def _damage_every_checkpoint(run: Path) -> None:
         learner.write_bytes(learner.read_bytes()[:100])
 
 
-SETUPS: dict[str, Callable[[Path], None]] = {"torn-run-json": _tear_run_json, "damaged": _damage_every_checkpoint}
+def _widen_the_policy(run: Path) -> None:
+    """The run's config asks for a wider policy than its checkpoints hold."""
+    rundir = RunDir(run)
+    rundir.write_config(rundir.read_config(["learner.policy_hidden_sizes=[32]"]))
+
+
+SETUPS: dict[str, Callable[[Path], None]] = {
+    "torn-run-json": _tear_run_json,
+    "damaged": _damage_every_checkpoint,
+    "widened": _widen_the_policy,
+}
 
 # (command, arguments with {tmp} for the test's directory and {run} for a stopped run in it, what the one line
 # must name, and the setup that spoils the run first)
@@ -100,6 +110,7 @@ CASES = [
     ("trail-eval", ["--run-dir", "{run}", "--task", "jaco/lfit"], "'jaco/lfit'", None),
     ("trail-eval", ["--run-dir", "{run}", "--video", "{tmp}/notes.txt"], "already exists", None),
     ("trail-eval", ["--run-dir", "{run}", "--set", "learner.v_max=.inf"], "learner.v_max", None),
+    ("trail-eval", ["--run-dir", "{run}"], "config: size mismatch for", "widened"),
     # trail-demos
     ("trail-demos", ["--task", "jaco/reach", "--episodes", "1", "--out", "/proc/x"], "/proc", None),
     ("trail-demos", ["--task", "jaco/reach", "--episodes", "1", "--out", "{tmp}/notes.txt"], "is a file", None),
@@ -152,6 +163,7 @@ CASES = [
     ("trail-export", ["--run-dir", "{tmp}/nothing", "--out", "{tmp}/p.pt"], "nothing", None),
     ("trail-export", ["--run-dir", "{run}", "--out", "{tmp}/no/dir/p.pt"], "does not exist", None),
     ("trail-export", ["--run-dir", "{run}", "--checkpoint", "15", "--out", "{tmp}/p.pt"], "kept: 10, 20", None),
+    ("trail-export", ["--run-dir", "{run}", "--out", "{tmp}/p.pt"], "config: size mismatch for", "widened"),
     (
         "trail-export",
         ["--run-dir", "{run}", "--checkpoint", "{tmp}/notes.txt", "--out", "{tmp}/p.pt"],

@@ -105,20 +105,17 @@ def _check_spaces(config: Config, evaluated: Config, env: gym.Env) -> None:
 def _networks(config: Config, env: gym.Env, learner: dict[str, Any], file: Path) -> ActingNetworks:
     """ActingNetworks holding the checkpoint's ActorCritic and discriminator."""
     from trail.actors.actor import ActingNetworks
+    from trail.learner.checkpoint import load_into
 
     if learner.get("method") not in (None, config.learner.method):
         raise UsageError(f"checkpoint {file} was trained with method {learner['method']!r}, the run's config "
                           f"says {config.learner.method!r}")  # fmt: skip
     networks = ActingNetworks(config, env.observation_space, env.action_space)
-    try:
-        networks.networks.load_state_dict(learner["networks"])
-        if networks.discriminator is not None:
-            if learner.get("discriminator") is None:
-                raise UsageError(f"checkpoint {file} holds no discriminator for method {config.learner.method}")
-            networks.discriminator.load_state_dict(learner["discriminator"])
-    except (RuntimeError, KeyError, TypeError) as error:
-        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-        raise UsageError(f"checkpoint {file} does not fit the run's config: {reason}") from None
+    load_into(networks.networks, learner["networks"], file)
+    if networks.discriminator is not None:
+        if learner.get("discriminator") is None:
+            raise UsageError(f"checkpoint {file} holds no discriminator for method {config.learner.method}")
+        load_into(networks.discriminator, learner["discriminator"], file)
     return networks
 
 

@@ -45,7 +45,7 @@ def export(args: argparse.Namespace) -> Path:
 
     from trail.experiments.archive import config_digest
     from trail.export import ExportedPolicy, env_bounds, write_export
-    from trail.learner.checkpoint import checkpoint_step, load_learner_state
+    from trail.learner.checkpoint import checkpoint_step, load_into, load_learner_state
     from trail.networks import actor_critic_from_config
     from trail.rundir import RunDir
     from trail.tasks.factory import env_from_config
@@ -60,11 +60,7 @@ def export(args: argparse.Namespace) -> Path:
         networks = actor_critic_from_config(config, space, env.action_space)
     finally:
         env.close()
-    try:
-        networks.load_state_dict(learner["networks"])
-    except (RuntimeError, KeyError, TypeError) as error:
-        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-        raise UsageError(f"checkpoint {file} does not fit the run's config: {reason}") from None
+    load_into(networks, learner["networks"], file)
     torch.set_num_threads(1)
     module = ExportedPolicy(networks.requires_grad_(False), *low_high)
     extra = {"task": config.env.task, "config_digest": config_digest(config), "checkpoint": str(file),
