@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import subprocess
 from pathlib import Path
 
@@ -23,6 +24,8 @@ from trail.recording import (
     recording_stream,
     rerun_executable,
     saliency_overlay,
+    spawn_command,
+    spawn_viewer,
     write_comparison,
 )
 from trail.synthetic import SYNTHETIC_FRAMES as FRAMES
@@ -88,6 +91,18 @@ def test_parse_stream():
     assert parse_stream("connect=rerun+http://h:1/proxy") == "rerun+http://h:1/proxy"
     with pytest.raises(ValueError, match="'connect=': expected off, spawn or connect=HOST:PORT"):
         parse_stream("connect=")
+
+
+def test_the_spawned_viewer_listens_on_loopback_only_and_one_already_listening_is_reused(monkeypatch):
+    assert spawn_command(9999)[1:] == ["--port", "9999", "--bind", "127.0.0.1", "--memory-limit", "75%"]
+    started: list[object] = []
+    monkeypatch.setattr(subprocess, "Popen", lambda *args, **kwargs: started.append(args))
+    with socket.socket() as viewer:
+        viewer.bind(("127.0.0.1", 0))
+        viewer.listen()
+        port = viewer.getsockname()[1]
+        assert spawn_viewer(port) == f"rerun+http://127.0.0.1:{port}/proxy"
+    assert started == []  # the viewer already there gets the stream; no second one is started
 
 
 def test_montage_tiles_rows_and_saliency_marks_where_d_looks():

@@ -12,9 +12,11 @@ import logging
 import math
 import re
 import shutil
+import socket
 import subprocess
 import sys
 import threading
+import time
 import uuid
 import warnings
 from collections.abc import Callable, Iterable
@@ -30,6 +32,7 @@ from trail.errors import first_line
 from trail.metrics import MetricsFollower, read_metrics
 
 log = logging.getLogger(__name__)
+SPAWN_PORT = 9876  # the native viewer's gRPC port, as rr.spawn's
 
 APP_ID = "trail"
 RECORDING_FILE = "recording.rrd"
@@ -266,8 +269,7 @@ class RunRecorder:
         self.stream = recording_stream(str(uuid.uuid5(uuid.NAMESPACE_URL, str(self.run_dir.resolve()))))
         sinks: list[Any] = [rr.FileSink(str(self.run_dir / RECORDING_FILE))]
         if target == "spawn":
-            rr.spawn(connect=False)
-            sinks.append(rr.GrpcSink())
+            sinks.append(rr.GrpcSink(spawn_viewer()))
         elif target is not None:
             sinks.append(rr.GrpcSink(target))
         self.stream.set_sinks(*sinks, default_blueprint=blueprint())
@@ -337,6 +339,34 @@ def entity_paths(recording: str | Path) -> set[str]:
     blueprint_roots = ("/view/", "/container/", "/viewport", "/time_panel", "/blueprint_panel", "/selection_panel",
                        "/top_panel", "/__properties")  # fmt: skip
     return {path for path in paths if not path.startswith(blueprint_roots)}
+
+
+def spawn_command(port: int = SPAWN_PORT) -> list[str]:
+    """The native viewer `--rerun spawn` starts: its gRPC server on 127.0.0.1 only (`rr.spawn`'s, like the
+    `rerun` CLI's default, listens on every interface, so anyone on the network could read the live run)."""
+    return [rerun_executable(), "--port", str(port), "--bind", "127.0.0.1", "--memory-limit", "75%"]
+
+
+def spawn_viewer(port: int = SPAWN_PORT, timeout: float = 10.0) -> str:
+    """Start the native viewer of `spawn_command`, unless one already listens on the port, and return its gRPC
+    url once it accepts connections (or, if it exits or never listens, after saying so in the log)."""
+    if not _accepts(port):
+        process = subprocess.Popen(spawn_command(port), start_new_session=True, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL)  # fmt: skip
+        deadline = time.monotonic() + timeout
+        while not _accepts(port):
+            if process.poll() is not None or time.monotonic() > deadline:
+                log.warning("the Rerun viewer did not listen on 127.0.0.1:%d (exit code %s); recording to the file "
+                            "only", port, process.poll())  # fmt: skip
+                break
+            time.sleep(0.05)
+    return f"rerun+http://127.0.0.1:{port}/proxy"
+
+
+def _accepts(port: int) -> bool:
+    with socket.socket() as probe:
+        probe.settimeout(0.5)
+        return probe.connect_ex(("127.0.0.1", port)) == 0
 
 
 def rerun_executable() -> str:

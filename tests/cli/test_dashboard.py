@@ -43,9 +43,11 @@ def test_run_names_are_distinct():
 
 def test_viewer_command_serves_the_recording_on_localhost_with_web(tmp_path):
     native = viewer_command(tmp_path / RECORDING_FILE, web=False, port=9090, grpc_port=9877)
-    assert native[1:] == [str(tmp_path / RECORDING_FILE), "--port", "9877"] and Path(native[0]).name == "rerun"
+    assert native[1:] == [str(tmp_path / RECORDING_FILE), "--port", "9877", "--bind", "127.0.0.1"]
+    assert Path(native[0]).name == "rerun"
     web = viewer_command(tmp_path / RECORDING_FILE, web=True, port=9091, grpc_port=9877)
-    assert web[-5:] == ["--serve-web", "--web-viewer-port", "9091", "--bind", "127.0.0.1"]
+    assert web[1:] == [str(tmp_path / RECORDING_FILE), "--port", "9877", "--bind", "127.0.0.1", "--serve-web",
+                       "--web-viewer-port", "9091"]  # fmt: skip
     assert web_url(9091, 9877) == "http://127.0.0.1:9091/?url=rerun%2Bhttp://127.0.0.1:9877/proxy"
 
 

@@ -64,12 +64,13 @@ def _check(args: argparse.Namespace) -> list[Path]:
 
 
 def viewer_command(recording: Path, *, web: bool, port: int, grpc_port: int) -> list[str]:
-    """The `rerun` command that opens `recording`: the native viewer, or the web viewer on localhost."""
+    """The `rerun` command that opens `recording` on localhost: the native viewer, or the web viewer."""
     from trail.recording import rerun_executable
 
-    command = [rerun_executable(), str(recording), "--port", str(grpc_port)]
+    # The CLI's gRPC server listens on every interface unless bound: the recording stays on this machine.
+    command = [rerun_executable(), str(recording), "--port", str(grpc_port), "--bind", "127.0.0.1"]
     if web:
-        command += ["--serve-web", "--web-viewer-port", str(port), "--bind", "127.0.0.1"]
+        command += ["--serve-web", "--web-viewer-port", str(port)]
     return command
 
 
