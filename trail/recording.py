@@ -244,6 +244,11 @@ def recording_stream(recording_id: str | None = None) -> rr.RecordingStream:
     return rr.RecordingStream(APP_ID, recording_id=recording_id, batcher_config=config)
 
 
+def grpc_url(address: str) -> str:
+    """The gRPC url of the Rerun viewer at HOST:PORT."""
+    return f"rerun+http://{address}/proxy"
+
+
 def parse_stream(spec: str) -> str | None:
     """`off` -> None, `spawn` -> `spawn`, `connect=ADDR` -> the gRPC url; ValueError naming the bad value."""
     if spec == "off":
@@ -252,7 +257,7 @@ def parse_stream(spec: str) -> str | None:
         return spec
     if spec.startswith("connect=") and len(spec) > len("connect="):
         address = spec.removeprefix("connect=")
-        return address if "://" in address else f"rerun+http://{address}/proxy"
+        return address if "://" in address else grpc_url(address)
     raise ValueError(f"rerun stream {spec!r}: expected off, spawn or connect=HOST:PORT")
 
 
@@ -360,7 +365,7 @@ def spawn_viewer(port: int = SPAWN_PORT, timeout: float = 10.0) -> str:
                             "only", port, process.poll())  # fmt: skip
                 break
             time.sleep(0.05)
-    return f"rerun+http://127.0.0.1:{port}/proxy"
+    return grpc_url(f"127.0.0.1:{port}")
 
 
 def _accepts(port: int) -> bool:
