@@ -87,10 +87,12 @@ def write_export(module: ExportedPolicy, space: gym.spaces.Dict, out: Path, extr
     example = example_observation(space)
     staging = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     try:
-        # torch 2.13 marks torch.jit.trace and the TorchScript-based ONNX exporter deprecated; the files they write
-        # are what the sidecar promises and load as before, so the warning would only alarm the user.
+        # torch 2.13 marks torch.jit.trace and the TorchScript-based ONNX exporter deprecated (from inside torch, and
+        # the exporter once on its caller's line); the files they write are what the sidecar promises and load as
+        # before, so the warnings would only alarm the user. Anyone else's deprecation still shows.
         with torch.no_grad(), warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
+            warnings.filterwarnings("ignore", category=DeprecationWarning, module=r"torch\.")
+            warnings.filterwarnings("ignore", "You are using the legacy TorchScript", DeprecationWarning)
             warnings.filterwarnings("ignore", message="Constant folding - Only steps=1")  # the exporter's own note
             if kind == "torchscript":
                 traced = torch.jit.trace(module, (example,), strict=False, check_trace=False)

@@ -346,10 +346,15 @@ def entity_paths(recording: str | Path) -> set[str]:
     return {path for path in paths if not path.startswith(blueprint_roots)}
 
 
+def local_viewer_command(*arguments: str, port: int) -> list[str]:
+    """The `rerun` command with its gRPC server on 127.0.0.1:`port` only: the CLI's default, like `rr.spawn`'s,
+    listens on every interface, so anyone on the network could read the run."""
+    return [rerun_executable(), *arguments, "--port", str(port), "--bind", "127.0.0.1"]
+
+
 def spawn_command(port: int = SPAWN_PORT) -> list[str]:
-    """The native viewer `--rerun spawn` starts: its gRPC server on 127.0.0.1 only (`rr.spawn`'s, like the
-    `rerun` CLI's default, listens on every interface, so anyone on the network could read the live run)."""
-    return [rerun_executable(), "--port", str(port), "--bind", "127.0.0.1", "--memory-limit", "75%"]
+    """The native viewer `--rerun spawn` starts, on localhost."""
+    return [*local_viewer_command(port=port), "--memory-limit", "75%"]
 
 
 def spawn_viewer(port: int = SPAWN_PORT, timeout: float = 10.0) -> str:

@@ -134,53 +134,39 @@ def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(t
     assert left_in_shm(before) == set()
 
 
-def test_a_stopped_evaluator_is_reported_then_restarted_and_evaluates_again(tmp_path):
-    run, before = tmp_path / "run", shm_entries()
-    stall = ["--set", "launch.stall_seconds=10", "--set", "launch.stall_restart_seconds=20"]
-    process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000", *stall)
-    evaluations = lambda: [r for r in read_metrics(run / "metrics.jsonl") if r["role"] == "evaluator"]  # noqa: E731
-    try:
-        wait_for(evaluations, process, "an evaluator row")
-        stopped = _pids(run)["evaluator"]
-        os.kill(stopped, signal.SIGSTOP)
-        started = lambda: json.loads((run / "run.json").read_text())["starts"].get("evaluator", 0)  # noqa: E731
-        wait_for(lambda: started() == 2, process, "the evaluator started again", timeout=120)
-        rows_then = len(evaluations())
-        wait_for(lambda: len(evaluations()) > rows_then, process, "an evaluation after the restart", timeout=300)
-        process.send_signal(signal.SIGINT)
-        output, _ = process.communicate(timeout=120)
-    finally:
-        process.kill()
-    assert process.returncode == 0, output
-    assert re.search(r"evaluator has shown no sign of life for 1[01] s \(launch.stall_seconds = 10", output), output
-    assert "evaluator silent for" in output and "killing it to start it again" in output
-    assert "actor-0 has shown no sign of life" not in output
-    assert _pids(run)["evaluator"] != stopped
-    assert left_in_shm(before) == set()
+def _evaluations(run: Path) -> int:
+    return sum(row["role"] == "evaluator" for row in read_metrics(run / "metrics.jsonl"))
 
 
-def test_a_stopped_actor_is_reported_then_restarted_while_the_run_goes_on(tmp_path):
+# What shows a role at work: the learner's steps (which need the actors' rows), or the evaluator's rows; and
+# how much more of it shows the restarted role at work again.
+_WORK = {"actor-0": (lambda run: max(_learner_steps(run), default=0), 10), "evaluator": (_evaluations, 1)}
+
+
+@pytest.mark.parametrize("role", _WORK)
+def test_a_stopped_role_is_reported_then_restarted_while_the_run_goes_on(tmp_path, role):
     run, before = tmp_path / "run", shm_entries()
+    work, more = _WORK[role]
     # Above an actor's start on a loaded machine (its renderer and networks, a few seconds without a beat).
     stall = ["--set", "launch.stall_seconds=10", "--set", "launch.stall_restart_seconds=20"]
     process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000", *stall)
     try:
-        wait_for(lambda: _learner_steps(run), process, "learner rows")
-        stopped = _pids(run)["actor-0"]
+        wait_for(lambda: work(run), process, f"{role} at work")
+        stopped = _pids(run)[role]
         os.kill(stopped, signal.SIGSTOP)
-        started = lambda: json.loads((run / "run.json").read_text())["starts"].get("actor-0", 0)  # noqa: E731
-        wait_for(lambda: started() == 2, process, "actor-0 started again", timeout=120)
-        steps_then = max(_learner_steps(run))
-        wait_for(lambda: max(_learner_steps(run)) >= steps_then + 10, process, "learning after the restart")
+        started = lambda: json.loads((run / "run.json").read_text())["starts"].get(role, 0)  # noqa: E731
+        wait_for(lambda: started() == 2, process, f"{role} started again", timeout=120)
+        then = work(run)
+        wait_for(lambda: work(run) >= then + more, process, f"{role} at work after the restart", timeout=300)
         process.send_signal(signal.SIGINT)
         output, _ = process.communicate(timeout=120)
     finally:
         process.kill()
     assert process.returncode == 0, output
-    assert re.search(r"actor-0 has shown no sign of life for 1[01] s \(launch.stall_seconds = 10", output), output
-    assert "actor-0 silent for" in output and "killing it to start it again" in output
-    assert "actor-1 has shown no sign of life" not in output  # the one still stepping is left alone
-    assert _pids(run)["actor-0"] != stopped
+    assert re.search(rf"{role} has shown no sign of life for 1[01] s \(launch.stall_seconds = 10", output), output
+    assert f"{role} silent for" in output and "killing it to start it again" in output
+    assert set(re.findall(r"(\S+) has shown no sign of life", output)) == {role}  # the others are left alone
+    assert _pids(run)[role] != stopped
     assert left_in_shm(before) == set()
 
 

@@ -29,6 +29,15 @@ class Watched(Supervisor):
     _start_learner = _start_actor = _start_evaluator = _learner_failure = _restart_dead = _shutdown = None
 
 
+def _watched(tmp_path, sections: dict, started_ago: dict[str, float]) -> tuple[Watched, RunDir]:
+    """A supervisor of a prepared run directory whose roles started `started_ago` seconds before now."""
+    run = RunDir(tmp_path)
+    run.prepare()
+    watched = Watched(validate_config(sections), run)
+    watched.started_at = {name: time.time() - ago for name, ago in started_ago.items()}
+    return watched, run
+
+
 def _silent(path, seconds: float) -> None:
     path.touch()
     then = time.time() - seconds
@@ -36,12 +45,8 @@ def _silent(path, seconds: float) -> None:
 
 
 def test_a_silent_actor_is_reported_once_then_killed_past_the_second_threshold(tmp_path):
-    config = validate_config({"launch": {"actors": 3, "stall_seconds": 5, "stall_restart_seconds": 20}})
-    run = RunDir(tmp_path)
-    run.prepare()
-    watched = Watched(config, run)
-    now = time.time()
-    watched.started_at = {"actor-0": now - 100, "actor-1": now - 100, "actor-2": now - 2}  # actor-2: just started
+    launch = {"actors": 3, "stall_seconds": 5, "stall_restart_seconds": 20}
+    watched, run = _watched(tmp_path, {"launch": launch}, {"actor-0": 100, "actor-1": 100, "actor-2": 2})  # 2: new
     Heartbeat(heartbeat_file(run.logs, 0))
     _silent(heartbeat_file(run.logs, 1), 8)
     watched._check_stalls()
@@ -69,12 +74,8 @@ def test_a_heartbeat_touches_its_file_at_most_once_a_period(tmp_path):
 
 
 def test_a_silent_evaluator_is_reported_and_killed_like_an_actor(tmp_path):
-    config = validate_config({"launch": {"actors": 1, "stall_seconds": 5, "stall_restart_seconds": 20}})
-    run = RunDir(tmp_path)
-    run.prepare()
-    watched = Watched(config, run)
-    now = time.time()
-    watched.started_at = {"actor-0": now - 100, "evaluator": now - 100}
+    launch = {"actors": 1, "stall_seconds": 5, "stall_restart_seconds": 20}
+    watched, run = _watched(tmp_path, {"launch": launch}, {"actor-0": 100, "evaluator": 100})
     Heartbeat(heartbeat_file(run.logs, 0))
     _silent(alive_file(run.logs, "evaluator"), 8)
     watched._check_stalls()
@@ -82,7 +83,9 @@ def test_a_silent_evaluator_is_reported_and_killed_like_an_actor(tmp_path):
     _silent(alive_file(run.logs, "evaluator"), 25)
     watched._check_stalls()
     assert watched.killed == ["evaluator"] and "evaluator" not in watched.started_at
-    unwatched = Watched(validate_config({"launch": {"actors": 1}, "eval": {"episodes": 0}}), run)
-    unwatched.started_at = {"evaluator": now - 1000}  # no evaluator runs without episodes: never judged
+    # No evaluator runs without episodes: never judged.
+    unwatched, _ = _watched(
+        tmp_path / "no-eval", {"launch": {"actors": 1}, "eval": {"episodes": 0}}, {"evaluator": 1000}
+    )
     unwatched._check_stalls()
     assert unwatched.killed == [] and unwatched.said == []

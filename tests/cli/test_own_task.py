@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -170,7 +171,10 @@ def _live_and_exported(run: Path, demos: str, tmp_path: Path, name: str) -> tupl
     from trail.tasks.factory import env_from_config
 
     out = tmp_path / name
-    assert export_main(["--run-dir", str(run), "--checkpoint", "40", "--out", str(out)]) == 0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert export_main(["--run-dir", str(run), "--checkpoint", "40", "--out", str(out)]) == 0
+    assert not [str(w.message) for w in caught if issubclass(w.category, DeprecationWarning)]  # torch's, silenced
     config = RunDir(run).read_config()
     observations = {key: value[:17] for key, value in load_demos(demos, config.env)[0].observations.items()}
     env = env_from_config(config.env)

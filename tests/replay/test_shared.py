@@ -105,7 +105,9 @@ def _segments(names: list[str]) -> list[str]:
 
 _OWNER = textwrap.dedent(
     """
-    import sys, time
+    import signal, sys, time
+    # A runner started in the background hands on SIGINT ignored; the owner under test is a terminal's job.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     import gymnasium as gym, numpy as np
     from trail.sections import ReplayConfig
     from trail.replay import LocalReplay

@@ -41,7 +41,12 @@ def _start(out: Path, port: int) -> subprocess.Popen:
     command = [sys.executable, "-m", "trail.cli.teleop", "--task", "jaco/lift", "--out", str(out), "--episodes", "2",
                "--holdout", "0", "--set", "episode_length=5", "--port", str(port), "--view-size", "0",
                "--token", TOKEN]  # fmt: skip
-    return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Started with SIGINT ignored, as a script's background job is: Ctrl-C (SIGINT) must still stop it.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _connect(port: int, server: subprocess.Popen, timeout: float = 60.0) -> websocket.WebSocket:

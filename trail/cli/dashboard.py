@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -65,17 +66,18 @@ def _check(args: argparse.Namespace) -> list[Path]:
 
 def viewer_command(recording: Path, *, web: bool, port: int, grpc_port: int) -> list[str]:
     """The `rerun` command that opens `recording` on localhost: the native viewer, or the web viewer."""
-    from trail.recording import rerun_executable
+    from trail.recording import local_viewer_command
 
-    # The CLI's gRPC server listens on every interface unless bound: the recording stays on this machine.
-    command = [rerun_executable(), str(recording), "--port", str(grpc_port), "--bind", "127.0.0.1"]
+    command = local_viewer_command(str(recording), port=grpc_port)
     if web:
         command += ["--serve-web", "--web-viewer-port", str(port)]
     return command
 
 
 def web_url(port: int, grpc_port: int) -> str:
-    return f"http://127.0.0.1:{port}/?url=rerun%2Bhttp://127.0.0.1:{grpc_port}/proxy"
+    from trail.recording import grpc_url
+
+    return f"http://127.0.0.1:{port}/?url={urllib.parse.quote(grpc_url(f'127.0.0.1:{grpc_port}'), safe=':/')}"
 
 
 def serve(command: list[str]) -> int:

@@ -116,6 +116,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (TaskError, demos.DemoError, ValueError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
+    # Ctrl-C stops the session even where it was started with SIGINT ignored (a script's background job).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         return _serve(args, session, env_thread, spacemouse)
