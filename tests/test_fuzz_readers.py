@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+import yaml
 from hypothesis import strategies as st
 
 from tests.fuzzing import (
@@ -170,6 +171,14 @@ READERS = [
 ]  # fmt: skip
 BY_NAME = {reader.name: reader for reader in READERS}
 
+
+def _with_config(valid: bytes, config: object) -> bytes:
+    """The valid spec with its first method's config replaced."""
+    data = yaml.safe_load(valid)
+    data["methods"][next(iter(data["methods"]))]["config"] = config
+    return yaml.safe_dump(data).encode()
+
+
 # Inputs that made a reader fail before it was fixed, kept as cases of their own: (reader, how to make them).
 REGRESSIONS: list[tuple[str, str, Callable[[bytes], bytes]]] = [
     # found by the issue's probe: torch's weights-only unpickler raised IndexError on a legacy pickle opcode (0x85)
@@ -188,6 +197,9 @@ REGRESSIONS: list[tuple[str, str, Callable[[bytes], bytes]]] = [
      + b'{"time": 2, "role": "evaluator", "learner_step": ' + b"9" * 400 + b', "eval_return": 1}\n'),
     ("manifest.json", "files of the wrong shape", lambda valid: b'{"files": {"learner.pt": 5}, "time": 1}'),
     ("teleop staging", "an episode without actions", lambda valid: npz_bytes({"rewards": np.zeros(3)})),
+    # found by the fuzz (slow profile): a method's config looked up as a file named str() of a mapping, over 255 bytes
+    ("experiment spec", "a method config that is a long mapping", lambda valid: _with_config(valid, {"a" * 300: 1})),
+    ("experiment spec", "a method config name past 255 bytes", lambda valid: _with_config(valid, "b" * 300)),
 ]  # fmt: skip
 
 

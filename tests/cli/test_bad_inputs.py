@@ -143,6 +143,7 @@ CASES = [
     ("trail-experiment", ["--spec", SPEC, "--tasks", "jaco/lfit", "--out", "{tmp}/x"], "'jaco/lfit'", None),
     ("trail-experiment", ["--report", "{run}"], "--report", None),
     ("trail-experiment", ["--spec", SPEC, "--methods", "nope", "--out", "{tmp}/x"], "--methods nope", None),
+    ("trail-experiment", ["--spec", "{tmp}/" + "s" * 300 + ".yaml", "--out", "{tmp}/x"], "File name too long", None),
     # trail-launch: a user's env
     (
         "trail-launch",

@@ -161,10 +161,14 @@ def find_config(name: str, dirs: Sequence[Path]) -> Path:
     for directory in dirs:
         for candidate in candidates:
             path = candidate if candidate.is_absolute() else directory / candidate
-            if path.is_file():
-                return path.resolve()
+            try:
+                if path.is_file():
+                    return path.resolve()
+            except (OSError, ValueError) as error:  # a name past the file system's limit, or with a NUL in it
+                reason = error.strerror if isinstance(error, OSError) else str(error)
+                raise SpecError(f"method config {name!r} cannot be looked up: {reason}") from None
     where = ", ".join(str(d) for d in dirs)
-    raise SpecError(f"method config {name!r} not found: expected {candidates[0]} in one of {where}")
+    raise SpecError(f"method config {name!r} not found: expected {str(candidates[0])!r} in one of {where}")
 
 
 def parse_seeds(value: Any) -> tuple[int, ...]:
@@ -200,10 +204,12 @@ def _methods(value: Any, dirs: Sequence[Path]) -> tuple[MethodSpec, ...]:
         if not isinstance(entry, Mapping) or set(entry) - {"config", "set", "budget", "seeds"} or "config" not in entry:
             raise SpecError(f"method {name!r} = {entry!r}: expected a config name or "
                             "{config: NAME, set: [...], budget: B, seeds: N}")  # fmt: skip
+        if not isinstance(entry["config"], str) or not entry["config"]:
+            raise SpecError(f"method {name!r} config = {entry['config']!r}: expected a config name or file name")
         overrides = _overrides(entry.get("set", []), f"method {name!r} set")
         budget = parse_budget(entry["budget"]) if entry.get("budget") not in (None, "") else None
         seeds = parse_seeds(entry["seeds"]) if entry.get("seeds") is not None else None
-        methods.append(MethodSpec(name, find_config(str(entry["config"]), dirs), overrides, budget, seeds))
+        methods.append(MethodSpec(name, find_config(entry["config"], dirs), overrides, budget, seeds))
     return tuple(methods)
 
 
@@ -280,9 +286,9 @@ def _name(value: Any) -> str:
 
 def read_spec_file(path: Path) -> dict[str, Any]:
     """A spec file's mapping; method configs in it are found beside it, then in its parent folder."""
-    if not path.is_file():
-        raise SpecError(f"experiment spec {str(path)!r} does not exist: expected a YAML file")
     try:
+        if not path.is_file():
+            raise SpecError(f"experiment spec {str(path)!r} does not exist: expected a YAML file")
         data = yaml.safe_load(path.read_bytes())
     except OSError as error:
         raise SpecError(f"experiment spec {str(path)!r} cannot be read: {error.strerror}") from None
