@@ -164,9 +164,8 @@ def find_config(name: str, dirs: Sequence[Path]) -> Path:
             try:
                 if path.is_file():
                     return path.resolve()
-            except (OSError, ValueError) as error:  # a name past the file system's limit, or with a NUL in it
-                reason = error.strerror if isinstance(error, OSError) else str(error)
-                raise SpecError(f"method config {name!r} cannot be looked up: {reason}") from None
+            except OSError as error:  # a name past the file system's limit (is_file answers False for a NUL)
+                raise SpecError(f"method config {name!r} cannot be looked up: {error.strerror}") from None
     where = ", ".join(str(d) for d in dirs)
     raise SpecError(f"method config {name!r} not found: expected {str(candidates[0])!r} in one of {where}")
 
