@@ -38,6 +38,7 @@ from tests.fuzzing import (
 )
 from tests.replay.tables import make_replay
 from trail.config import ConfigError, load_config, validate_config
+from trail.experiments.analysis import EVALUATION_KEYS, demo_score_curve, summarize_run
 from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
 from trail.learner.checkpoint import (
     LEARNER_FILE,
@@ -91,10 +92,15 @@ def _verify(directory: Path) -> None:
 
 
 def _metrics(directory: Path) -> None:
-    """read_metrics never raises, and what it returns is what its readers (the curves here) can use."""
+    """read_metrics never raises, and what it returns is what its readers can use: an experiment report's
+    summary never raises, and the curves raise only PlotError."""
     rows = read_metrics(directory / "metrics.jsonl")
     for row in rows:
         assert isinstance(row, dict) and all(isinstance(v, int | float | str | list | None) for v in row.values())
+    summary = summarize_run(directory)
+    for key in EVALUATION_KEYS:
+        summary.curve(key)
+    demo_score_curve(summary)
     load_curve(directory)
 
 
@@ -179,6 +185,10 @@ def _with_config(valid: bytes, config: object) -> bytes:
     return yaml.safe_dump(data).encode()
 
 
+# A list of nine lists, each nine aliases of the one before: 9 ** 9 strings in 400 bytes, whose repr needs gigabytes.
+BOMB = ("[" + ", ".join(f"&{n} [{', '.join([f'*{p}' if p else 'x'] * 9)}]"
+                        for p, n in zip(["", *"abcdefgh"], "abcdefghi", strict=False)) + "]").encode()  # fmt: skip
+
 # Inputs that made a reader fail before it was fixed, kept as cases of their own: (reader, how to make them).
 REGRESSIONS: list[tuple[str, str, Callable[[bytes], bytes]]] = [
     # found by the issue's probe: torch's weights-only unpickler raised IndexError on a legacy pickle opcode (0x85)
@@ -197,9 +207,28 @@ REGRESSIONS: list[tuple[str, str, Callable[[bytes], bytes]]] = [
      + b'{"time": 2, "role": "evaluator", "learner_step": ' + b"9" * 400 + b', "eval_return": 1}\n'),
     ("manifest.json", "files of the wrong shape", lambda valid: b'{"files": {"learner.pt": 5}, "time": 1}'),
     ("teleop staging", "an episode without actions", lambda valid: npz_bytes({"rewards": np.zeros(3)})),
+    # found by the fuzz (slow profile): a list where a number belongs reached int() and float()
+    ("metrics.jsonl", "a list for a learner step", lambda valid: b'{"time": 0, "role": "learner", "learner_step": [],'
+     b' "actor_steps": 0}\n{"time": 1, "role": "evaluator", "eval_return": 1}\n'),
+    ("metrics.jsonl", "a list for a metric", lambda valid: b'{"time": 0, "role": "evaluator", "eval_return": []}\n'),
+    # found reading the report's summary for it: a null or a missing key where int() wanted a number
+    ("metrics.jsonl", "nulls in an actor row", lambda valid: b'{"time": 0, "role": "actor", "actor_id": null,'
+     b' "actor_steps": null, "episodes": null, "stop_steps": null}\n{"time": 1, "role": "learner", "learner_step":'
+     b' null}\n{"time": 2, "role": "evaluator", "eval_return": 1, "eval_success": 0}\n'),
+    ("metrics.jsonl", "stop steps that are a number", lambda valid: b'{"time": 0, "role": "actor", "stop_steps": 5}\n'
+     b'{"time": 1, "role": "evaluator", "eval_return": 1}\n'),
     # found by the fuzz (slow profile): a method's config looked up as a file named str() of a mapping, over 255 bytes
     ("experiment spec", "a method config that is a long mapping", lambda valid: _with_config(valid, {"a" * 300: 1})),
     ("experiment spec", "a method config name past 255 bytes", lambda valid: _with_config(valid, "b" * 300)),
+    ("experiment spec", "a method list holding a list", lambda valid: yaml.safe_dump(
+        {**yaml.safe_load(valid), "methods": [[]]}).encode()),
+    # found reading the spec's reader for it: keys of two types did not sort, and a YAML date has no JSON
+    ("experiment spec", "keys of two types", lambda valid: valid + b"\n1: 2\nzz: 3\n"),
+    ("experiment spec", "a date in its config sections", lambda valid: valid + b"\nset: {env: {task: 2020-01-01}}\n"),
+    # found by the fuzz (slow profile): a count of seeds held in memory (OOM); aliases a small file expands by
+    ("experiment spec", "ten billion seeds", lambda valid: valid + b"\nseeds: 10000000000\n"),
+    ("experiment spec", "aliases that expand past memory", lambda valid: valid + b"\ndescription: " + BOMB + b"\n"),
+    ("config.yaml", "aliases that expand past memory", lambda valid: b"env: {task: " + BOMB + b"}\n"),
 ]  # fmt: skip
 
 

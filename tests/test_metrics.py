@@ -13,8 +13,8 @@ from trail.status import RunStatus
 
 def _append(path: str, writer_id: int, rows: int) -> None:
     with MetricsWriter(path) as writer:
-        for i in range(rows):
-            writer.write({"role": "actor", "actor_id": writer_id, "i": i, "pad": [7] * 250})  # rows past PIPE_BUF
+        for i in range(rows):  # rows past PIPE_BUF
+            writer.write({"role": "actor", "actor_id": writer_id, "i": i, "stop_steps": [7] * 250})
 
 
 def test_concurrent_writers_never_interleave_rows(tmp_path):
@@ -26,7 +26,7 @@ def test_concurrent_writers_never_interleave_rows(tmp_path):
     for process in writers:
         process.join(120)
     lines = path.read_text().splitlines()
-    assert len(lines) == 900 and all(json.loads(line)["pad"] == [7] * 250 for line in lines)
+    assert len(lines) == 900 and all(json.loads(line)["stop_steps"] == [7] * 250 for line in lines)
     for k in range(3):
         assert [r["i"] for r in read_metrics(path) if r["actor_id"] == k] == list(range(300))
 

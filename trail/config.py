@@ -24,6 +24,7 @@ from trail.sections import (
     RerunConfig,
     Section,
 )
+from trail.yamlsize import MAX_VALUES, too_large
 
 
 class Config(Section):
@@ -178,6 +179,9 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"config file {str(path)!r}: expected a mapping of sections, got {type(data).__name__}")
+    if too_large(data):
+        raise ConfigError(f"config file {str(path)!r} expands to more than {MAX_VALUES:,} values (YAML aliases): "
+                          "expected a mapping of sections")  # fmt: skip
     base = data.pop("base", None)
     if base is None:
         return data

@@ -1,7 +1,8 @@
 """metrics.jsonl: one flat JSON object per line, appended by every process of a run.
 
-A row's values are numbers, booleans, null (a NaN or infinity is written as null) and lists of numbers; text
-only under ``role`` (who wrote it) and ``media`` (the media file it names). A reader skips any other row.
+A row's values are numbers, booleans and null (a NaN or infinity is written as null); text only under ``role``
+(who wrote it) and ``media`` (the media file it names), a list of numbers only under ``stop_steps``. A reader
+skips any other row.
 
 Each row is one ``write`` of one line to a file opened with O_APPEND, under an flock, so rows from
 concurrent processes never interleave; a reader skips a torn last line (a process killed mid-write), and
@@ -66,6 +67,7 @@ class MetricsWriter:
 
 
 _TEXT_KEYS = ("role", "media")  # the only text a row holds: who wrote it, and the media file it names
+_LIST_KEYS = ("stop_steps",)  # the only list: the steps an actor's AES stopped episodes at since its last row
 
 
 def _number(value: Any) -> bool:
@@ -76,10 +78,10 @@ def _number(value: Any) -> bool:
 
 
 def _value_ok(key: str, value: Any) -> bool:
+    if key in _LIST_KEYS:
+        return value is None or (isinstance(value, list) and all(_number(v) for v in value))
     if isinstance(value, str):
         return key in _TEXT_KEYS
-    if isinstance(value, list):  # an actor's stop_steps
-        return all(_number(v) for v in value)
     return value is None or isinstance(value, bool) or _number(value)
 
 

@@ -71,7 +71,8 @@ class RunSummary:
 
     def curve(self, key: str) -> tuple[np.ndarray, np.ndarray]:
         """(learner steps, values) of an evaluation figure, at the evaluations that have it."""
-        points = np.array([(e["learner_step"], e[key]) for e in self.evaluations if e.get(key) is not None], float)
+        points = np.array([(e.get("learner_step") or 0, e[key]) for e in self.evaluations if e.get(key) is not None],
+                          float)  # fmt: skip
         return (points[:, 0], points[:, 1]) if len(points) else (np.zeros(0), np.zeros(0))
 
 
@@ -114,14 +115,15 @@ def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
     for row in rows:
         if row.get("role") != "actor":
             continue
-        previous = latest.get(int(row.get("actor_id", 0)))
-        if previous is not None and int(row.get("actor_steps", 0)) < int(previous.get("actor_steps", 0)):
+        actor = int(row.get("actor_id") or 0)  # a null (a NaN once) counts as 0, as a missing key does
+        previous = latest.get(actor)
+        if previous is not None and int(row.get("actor_steps") or 0) < int(previous.get("actor_steps") or 0):
             for key in retired:
-                retired[key] += int(previous.get(key, 0))
-        latest[int(row.get("actor_id", 0))] = row
+                retired[key] += int(previous.get(key) or 0)
+        latest[actor] = row
         for step in row.get("stop_steps") or ():
             stops[int(step)] = stops.get(int(step), 0) + 1
-    totals = {key: retired[key] + sum(int(row.get(key, 0)) for row in latest.values()) for key in retired}
+    totals = {key: retired[key] + sum(int(row.get(key) or 0) for row in latest.values()) for key in retired}
     sampled = [learner[i] for i in sorted({round(x) for x in np.linspace(0, len(learner) - 1, LEARNER_POINTS)})
                ] if learner else []  # fmt: skip
     reward = {key: _tail_mean(learner, key) for key in REWARD_STATE}
@@ -131,7 +133,7 @@ def summarize_run(path: str | Path, complete: bool = False) -> RunSummary:
         evaluations=tuple(_pick(row, EVALUATION_KEYS) for row in evaluations),
         final_success=float(np.mean(successes[-3:])) if successes else None,
         best_success=max(successes) if successes else None,
-        learner_step=int(learner[-1].get("learner_step", 0)) if learner else 0,
+        learner_step=int(learner[-1].get("learner_step") or 0) if learner else 0,
         actor_steps=int(learner[-1].get("actor_steps") or 0) if learner else 0,
         d_train=_tail_mean(evaluations, "d_train_demos", least=3),
         d_holdout=_tail_mean(evaluations, "d_holdout_demos", least=3),

@@ -17,12 +17,14 @@ from typing import Any
 import yaml
 
 import trail
+from trail.yamlsize import MAX_VALUES, too_large
 
 _UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0, "d": 86400.0}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "budget", "set", "parallel", "backend")
 # With a learner-step budget only, runs still need a wall limit: one that never binds.
 UNLIMITED_WALL_SECONDS = 365 * 86400.0
+MAX_SEEDS = 1000  # a count past this is a typo, and its tuple of seeds would fill memory
 
 
 class SpecError(ValueError):
@@ -176,8 +178,8 @@ def parse_seeds(value: Any) -> tuple[int, ...]:
         raise SpecError(f"seeds = {value!r}: expected a count or a list of seeds")
     if isinstance(value, int) or (isinstance(value, str) and value.isdigit()):
         count = int(value)
-        if count < 1:
-            raise SpecError(f"seeds = {value!r}: expected at least 1")
+        if not 1 <= count <= MAX_SEEDS:
+            raise SpecError(f"seeds = {value!r}: expected a count from 1 to {MAX_SEEDS}")
         return tuple(range(count))
     integers = isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
     if integers and value and min(value) >= 0:
@@ -190,7 +192,7 @@ def parse_seeds(value: Any) -> tuple[int, ...]:
 def _methods(value: Any, dirs: Sequence[Path]) -> tuple[MethodSpec, ...]:
     if isinstance(value, str):
         value = [v for v in value.split(",") if v]
-    if isinstance(value, list):
+    if isinstance(value, list) and all(isinstance(name, str) for name in value):
         value = {name: name for name in value}
     if not isinstance(value, Mapping) or not value:
         raise SpecError(f"methods = {value!r}: expected a list of config names or a mapping name -> config")
@@ -219,7 +221,11 @@ def flatten_sections(value: Mapping[str, Any], prefix: str = "") -> list[str]:
         if isinstance(item, Mapping) and item:
             flat += flatten_sections(item, f"{prefix}{key}.")
         else:
-            flat.append(f"{prefix}{key}={json.dumps(item)}")  # JSON is YAML: the override parser reads it back
+            try:
+                flat.append(f"{prefix}{key}={json.dumps(item)}")  # JSON is YAML: the override parser reads it back
+            except (TypeError, ValueError):  # YAML's dates, sets and binary have no JSON, nor a config value
+                raise SpecError(f"{prefix}{key} = {item!r}: expected a number, text, true/false, null or a list of "
+                                "them") from None  # fmt: skip
     return flat
 
 
@@ -250,7 +256,7 @@ def _tasks(value: Any) -> tuple[str, ...]:
 
 def build_spec(data: Mapping[str, Any], dirs: Sequence[Path]) -> ExperimentSpec:
     """A validated spec from plain data (a YAML file's mapping with command-line values on top)."""
-    unknown = sorted(set(data) - set(_SPEC_KEYS))
+    unknown = sorted(set(data) - set(_SPEC_KEYS), key=str)  # YAML's keys can be numbers, null or true
     if unknown:
         raise SpecError(f"unknown experiment key {unknown[0]!r}: expected one of {', '.join(_SPEC_KEYS)}")
     for key in ("tasks", "methods", "seeds", "budget"):
@@ -295,4 +301,7 @@ def read_spec_file(path: Path) -> dict[str, Any]:
         raise SpecError(f"experiment spec {str(path)!r} is not valid YAML") from None
     if not isinstance(data, dict):
         raise SpecError(f"experiment spec {str(path)!r}: expected a mapping with tasks, methods, seeds, budget")
+    if too_large(data):
+        raise SpecError(f"experiment spec {str(path)!r} expands to more than {MAX_VALUES:,} values (YAML aliases): "
+                        "expected a mapping with tasks, methods, seeds, budget")  # fmt: skip
     return data
