@@ -185,7 +185,7 @@ def _with_config(valid: bytes, config: object) -> bytes:
     return yaml.safe_dump(data).encode()
 
 
-# A list of nine lists, each nine aliases of the one before: 9 ** 9 strings in 400 bytes, whose repr needs gigabytes.
+# A list of nine lists, each nine aliases of the one before: 9 ** 9 strings in 360 bytes, whose repr needs gigabytes.
 BOMB = ("[" + ", ".join(f"&{n} [{', '.join([f'*{p}' if p else 'x'] * 9)}]"
                         for p, n in zip(["", *"abcdefgh"], "abcdefghi", strict=False)) + "]").encode()  # fmt: skip
 
@@ -225,7 +225,8 @@ REGRESSIONS: list[tuple[str, str, Callable[[bytes], bytes]]] = [
     # found reading the spec's reader for it: keys of two types did not sort, and a YAML date has no JSON
     ("experiment spec", "keys of two types", lambda valid: valid + b"\n1: 2\nzz: 3\n"),
     ("experiment spec", "a date in its config sections", lambda valid: valid + b"\nset: {env: {task: 2020-01-01}}\n"),
-    # found by the fuzz (slow profile): a count of seeds held in memory (OOM); aliases a small file expands by
+    # found by the fuzz (slow profile): a seed count built as a tuple until the OOM killer ended the run; found with
+    # it: YAML aliases that expand a small file past memory
     ("experiment spec", "ten billion seeds", lambda valid: valid + b"\nseeds: 10000000000\n"),
     ("experiment spec", "aliases that expand past memory", lambda valid: valid + b"\ndescription: " + BOMB + b"\n"),
     ("config.yaml", "aliases that expand past memory", lambda valid: b"env: {task: " + BOMB + b"}\n"),

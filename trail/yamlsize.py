@@ -20,5 +20,5 @@ def too_large(data: Any, limit: int = MAX_VALUES) -> bool:
         if isinstance(value, dict):
             pending += [*value.keys(), *value.values()]
         elif isinstance(value, list | tuple | set | frozenset):
-            pending += list(value)
+            pending.extend(value)
     return False
