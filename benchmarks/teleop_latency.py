@@ -131,7 +131,7 @@ class Browser:
         """The page's last header from the server (state, step, kept, ...)."""
         return json.loads(self.evaluate("JSON.stringify(status)") or "null") or {}
 
-    def wait(self, condition: Callable[[dict], bool], timeout: float = 60.0) -> dict:
+    def wait(self, condition: Callable[[dict], bool], timeout: float = 180.0) -> dict:
         deadline = time.monotonic() + timeout
         while not condition(status := self.status()):
             if time.monotonic() > deadline:

@@ -1,5 +1,7 @@
 # The reduced configuration CI runs end to end: 2 actors on pixels, small images, narrow networks, a few
-# recorded demonstrations, a short budget (tests/backends/test_local.py; under 3 minutes on 2 cores).
+# recorded demonstrations, a short budget of learner steps (tests/backends/test_local.py; about a minute on 2
+# idle cores). The run ends on its steps: the wall limit and the stop timeout only guard against a hang, so
+# that a machine of any speed ends it the same way.
 env:
   image_size: 32
 learner:
@@ -27,7 +29,8 @@ eval:
 launch:
   actors: 2
   max_learner_steps: 60
-  max_wall_seconds: 150
+  max_wall_seconds: 3600
+  stop_timeout: 120
   checkpoint_period: 20
   learner_log_period: 5
   actor_log_seconds: 2

@@ -120,3 +120,11 @@ def test_without_the_optional_extras_the_suite_collects_and_each_skip_names_its_
     assert skips, "the Ray tests skip without ray"
     for line in skips:
         assert any(command in line for command in INSTALL.values()), line
+
+
+def test_ci_runs_the_slow_fault_tests_and_ends_by_checking_no_tracked_file_changed():
+    script = (ROOT / ".ci" / "run").read_text()
+    assert "tests/backends/test_faults.py tests/backends/test_ray_two_nodes.py" in script
+    steps = [line for line in script.splitlines() if line and not line.startswith((" ", "#", "fi", "if"))]
+    assert steps[-1] == "changed=$(git status --porcelain --untracked-files=no)", steps[-3:]
+    assert "TRAIL_WRITE_DOCS" not in script  # CI never refreshes the committed screenshot

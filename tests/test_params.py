@@ -25,7 +25,7 @@ def _bundle(version: int) -> dict:
 def _reader(handle, wanted: int, results) -> None:
     source = SharedParameters.connect(handle)
     seen, torn, last = 0, 0, 0
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 600  # a hang guard
     while seen < wanted and time.monotonic() < deadline:
         bundle = source.fetch(newer_than=last)
         if bundle is None:
@@ -48,13 +48,13 @@ def test_readers_in_other_processes_always_get_whole_bundles():
     for reader in readers:
         reader.start()
     version = 0
-    deadline = time.monotonic() + 90
+    deadline = time.monotonic() + 600  # a hang guard
     while any(r.is_alive() for r in readers) and time.monotonic() < deadline:  # publish until both have seen 50
         version += 1
         source.publish(_bundle(version))
-    reports = [results.get(timeout=30) for _ in readers]
+    reports = [results.get(timeout=120) for _ in readers]
     for reader in readers:
-        reader.join(10)
+        reader.join(60)
     assert all(seen == 50 and torn == 0 and 0 < last <= version for seen, torn, last in reports)
     assert source.version() == version
     latest = source.fetch(newer_than=version - 1)

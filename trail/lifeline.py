@@ -87,3 +87,11 @@ def silent_for(path: str | Path, started: float) -> float:
     except FileNotFoundError:
         last = started
     return max(0.0, time.time() - last)
+
+
+def beaten_since(path: str | Path, started: float) -> bool:
+    """Whether the heartbeat at `path` has beaten since `started` (a time.time()): the role is past its start."""
+    try:
+        return Path(path).stat().st_mtime >= started
+    except FileNotFoundError:
+        return False

@@ -287,10 +287,13 @@ class LaunchConfig(Section):
     # GPUs for the learner: null = 1 when the cluster has one and learner.device is not cpu, else 0.
     learner_gpus: float | None = Field(default=None, ge=0.0)
     max_restarts: int = Field(default=20, ge=-1)  # Ray restarts per worker (-1: unlimited)
-    # An actor that shows no sign of life (docs/launch.md) for stall_seconds is reported; past
-    # stall_restart_seconds it is killed and started again (null: never).
+    # An actor or the evaluator that shows no sign of life (docs/launch.md) for stall_seconds is reported; past
+    # stall_restart_seconds it is killed and started again (null: never). Both count from its first sign of
+    # life: until then it is starting (importing, building its envs, minutes on a loaded machine or a cold
+    # node), and only start_seconds of silence since its start has it reported and started again (null: never).
     stall_seconds: float = Field(default=60.0, gt=0.0)
     stall_restart_seconds: float | None = Field(default=300.0, gt=0.0)
+    start_seconds: float | None = Field(default=900.0, gt=0.0)
 
     @model_validator(mode="after")
     def _stall(self) -> LaunchConfig:

@@ -78,7 +78,7 @@ def episodes() -> list[demos.Episode]:
     return demos.record("jaco/reach", 3, seed=0, variant=demo_variant(make_config())).episodes
 
 
-def wait_for(condition, timeout: float = 60.0) -> None:
+def wait_for(condition, timeout: float = 300.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
         assert time.monotonic() < deadline, "timed out waiting"
@@ -168,11 +168,17 @@ def test_run_evaluates_the_first_version_then_once_per_period_at_the_newest_step
         params.publish(bundle)
         return bundle["version"]
 
-    thread = threading.Thread(target=evaluator.run, args=(stop.is_set, rows.append, 0.01))
+    polls = []
+
+    def should_stop() -> bool:  # asked once per turn of the evaluator's loop
+        polls.append(len(rows))
+        return stop.is_set()
+
+    thread = threading.Thread(target=evaluator.run, args=(should_stop, rows.append, 0.01))
     try:
         thread.start()
-        time.sleep(0.05)  # nothing published yet: the evaluator waits
-        assert rows == []
+        wait_for(lambda: len(polls) >= 3)  # it looked for parameters twice and came round again
+        assert rows == [] and set(polls) == {0}  # nothing published yet: the evaluator waits
         for step, evaluated in [(0, True), (50, False), (99, False), (250, True), (260, False), (299, False),
                                 (300, True)]:  # fmt: skip
             count, version = len(rows), publish(step)

@@ -24,7 +24,7 @@ def launch(*args: str) -> subprocess.Popen:
     )  # fmt: skip
 
 
-def wait_for(condition, process: subprocess.Popen, what: str, timeout: float = 240.0) -> None:
+def wait_for(condition, process: subprocess.Popen, what: str, timeout: float = 600.0) -> None:
     """Progress-bounded wait: fails if the run exits first, or after a generous `timeout`."""
     deadline = time.monotonic() + timeout
     while not condition():
@@ -37,7 +37,7 @@ def shm_entries() -> set[str]:
     return set(os.listdir("/dev/shm"))
 
 
-def left_in_shm(before: set[str], grace: float = 10.0) -> set[str]:
+def left_in_shm(before: set[str], grace: float = 120.0) -> set[str]:
     """Entries the run added to /dev/shm; after a hard exit the resource tracker unlinks semaphores shortly."""
     deadline = time.monotonic() + grace
     while shm_entries() - before and time.monotonic() < deadline:

@@ -163,7 +163,10 @@ def test_a_stopped_role_is_reported_then_restarted_while_the_run_goes_on(tmp_pat
     finally:
         process.kill()
     assert process.returncode == 0, output
-    assert re.search(rf"{role} has shown no sign of life for 1[01] s \(launch.stall_seconds = 10", output), output
+    # Reported once silent past stall_seconds, before the restart at stall_restart_seconds (a loaded launcher
+    # may notice a poll or two late).
+    silent = re.findall(rf"{role} has shown no sign of life for (\d+) s \(launch.stall_seconds = 10", output)
+    assert silent and 10 <= int(silent[0]) < 20, output
     assert f"{role} silent for" in output and "killing it to start it again" in output
     assert set(re.findall(r"(\S+) has shown no sign of life", output)) == {role}  # the others are left alone
     assert _pids(run)[role] != stopped
@@ -184,11 +187,11 @@ def test_a_full_disk_stops_the_run_in_one_line_and_keeps_the_newest_good_checkpo
         process = subprocess.Popen(
             [sys.executable, "-m", "trail.cli.launch", "--config", CI, "--run-dir", str(run), "--set",
              "launch.checkpoint_period=10", "--set", "launch.max_learner_steps=100000", "--set",
-             "launch.max_wall_seconds=400"],
+             "launch.max_wall_seconds=3000"],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         try:
-            output, errors = process.communicate(timeout=500)
+            output, errors = process.communicate(timeout=3300)
         finally:
             process.kill()
         assert process.returncode == 1, output + errors

@@ -99,13 +99,12 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
     try:
         wait_for(lambda: read_metrics(metrics, "learner")[-1]["learner_step"] >= 70, process, "steps after resume")
         process.send_signal(signal.SIGINT)
-        stopped = time.monotonic()
-        output, _ = process.communicate(timeout=120)
+        output, _ = process.communicate(timeout=600)
     finally:
         process.kill()
     assert process.returncode == 0, output
-    assert time.monotonic() - stopped < 60  # 10 s per process class; generous on a loaded machine
     assert "SIGINT received" in output and "resuming" in output
+    assert "killing it" not in output  # every role stopped by itself within launch.stop_timeout
     resumed = read_metrics(metrics, "learner")[len(learner) :]
     assert resumed[0]["learner_step"] == 65 and resumed[0]["param_version"] > learner[-1]["param_version"]
     previous = max(r["critic_loss"] for r in learner[-4:])
@@ -137,16 +136,19 @@ def test_a_second_ctrl_c_exits_at_once_and_still_unlinks_shared_memory(tmp_path)
     process = launch("--config", CI, "--run-dir", str(run), "--set", "launch.max_learner_steps=100000")
     try:
         wait_for(lambda: read_metrics(run / "metrics.jsonl", "actor"), process, "actor rows")
+        # A stopped actor holds the stop open (launch.stop_timeout), so the second Ctrl-C surely comes during it.
+        os.kill(json.loads((run / "processes.json").read_text())["actor-0"], signal.SIGSTOP)
         process.send_signal(signal.SIGINT)
-        time.sleep(0.5)
+        launcher_log = run / "logs" / "launcher.log"  # the first Ctrl-C taken: the run is stopping
+        wait_for(lambda: "stopping: SIGINT received" in launcher_log.read_text(), process, "the first Ctrl-C taken")
         process.send_signal(signal.SIGINT)
-        output, _ = process.communicate(timeout=30)
+        output, _ = process.communicate(timeout=120)
     finally:
         process.kill()
     assert process.returncode == 130, output
     pids = json.loads((run / "processes.json").read_text()).values()
-    time.sleep(0.5)
-    assert not [pid for pid in pids if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]
+    running = lambda: [pid for pid in pids if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]  # noqa: E731
+    _until_empty(running, "roles alive after the second Ctrl-C")
     assert left_in_shm(before) == set()
 
 
@@ -164,16 +166,21 @@ def test_a_sigkilled_launcher_takes_every_role_with_it_and_locks_its_run_while_i
         pids = json.loads((run / "processes.json").read_text())
         assert set(pids) == {"learner", "actor-0", "actor-1", "evaluator"}
         process.kill()
-        process.wait(10)
-        deadline = time.monotonic() + 10.0
+        process.wait(60)
         alive = lambda: [name for name, pid in pids.items() if "Z" not in _state(pid)]  # noqa: E731
-        while alive() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert alive() == [], "roles outlived their launcher by 10 s"
+        _until_empty(alive, "roles that outlived their launcher")
     finally:
         process.kill()
     assert left_in_shm(before) == set()
     RunDir(run).lock().release()  # the kernel dropped the dead launcher's lock
+
+
+def _until_empty(found, what: str, timeout: float = 120.0) -> None:
+    """Wait until `found()` is empty; a generous deadline guards against a hang only."""
+    deadline = time.monotonic() + timeout
+    while remaining := found():
+        assert time.monotonic() < deadline, f"{what}: {remaining}"
+        time.sleep(0.1)
 
 
 def _state(pid: int) -> str:

@@ -23,20 +23,26 @@ pytest.importorskip("ray", reason=reason("ray"))
 def test_ray_run_replaces_a_killed_worker_binds_loopback_checkpoints_and_resumes(tmp_path):
     run, before = tmp_path / "run", shm_entries()
     metrics = run / "metrics.jsonl"
-    # 150 steps: room for a replacement worker to start (a new process imports torch, MuJoCo, builds its env).
+    # No step budget can end the run first: it runs until the replacement worker has stepped, then Ctrl-C.
     process = launch("--backend", "ray", "--config", CI, "--actors", "2", "--run-dir", str(run),
-                      "--set", "launch.max_learner_steps=150")  # fmt: skip
+                     "--set", "launch.max_learner_steps=1000000")  # fmt: skip
     try:
         wait_for(lambda: any(r["actor_id"] == 0 for r in read_metrics(metrics, "actor")), process, "actor-0 rows")
         sockets = listening(process.pid)
         killed_at = time.time()
         killed = json.loads((run / "processes.json").read_text())["actor-0"]
         os.kill(killed, signal.SIGKILL)  # the worker process dies as on a lost node; Ray restarts it
-        output, _ = process.communicate(timeout=300)
+        replacement = lambda: [r for r in read_metrics(metrics, "actor")  # noqa: E731
+                               if r["actor_id"] == 0 and r["time"] > killed_at and r["actor_steps"] > 0]  # fmt: skip
+        wait_for(replacement, process, "the replacement worker's first row with env steps", timeout=600)
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=600)
     finally:
         process.kill()
     assert process.returncode == 0, output
-    assert "started a local Ray on 127.0.0.1:" in output and "reached launch.max_learner_steps = 150" in output
+    assert "started a local Ray on 127.0.0.1:" in output
+    end = json.loads((run / "run.json").read_text())["end"]
+    assert end["reason"] == "SIGINT received" and end["code"] == 0, end
     # Every Ray server this run started (GCS, raylet, workers, agents) listens on loopback only.
     assert {"gcs_server", "raylet"} <= {name for _, _, name in sockets}
     assert {ip for ip, _, _ in sockets} <= LOOPBACK, sorted(sockets)
@@ -47,24 +53,26 @@ def test_ray_run_replaces_a_killed_worker_binds_loopback_checkpoints_and_resumes
     rows = read_metrics(metrics)
     actors = [r for r in rows if r["role"] == "actor"]
     learner = [r for r in rows if r["role"] == "learner"]
-    replacement = [r for r in actors if r["actor_id"] == 0 and r["time"] > killed_at + 1.0]
-    assert replacement and max(r["actor_steps"] for r in replacement) > 0  # the new worker inserted transitions
     assert {r["actor_id"] for r in actors if r["actor_steps"] > 0} == {0, 1}
     assert max(r["param_version"] for r in actors) > 1  # parameters reached the actors through the object store
-    assert learner[-1]["learner_step"] == 150 and learner[-1]["replay_size"] > 0
     assert any(r["role"] == "evaluator" for r in rows)
-    assert [p.name for p in list_checkpoints(run / "checkpoints")] == [f"step-{s:09d}" for s in (120, 140, 150)]
-    assert load_checkpoint(run)["learner"]["steps"] == 150
+    # The final checkpoint holds the step the learner stopped at; the periodic ones (every 20) are kept, 3 in all.
+    stopped = load_checkpoint(run)["learner"]["steps"]
+    assert learner[-1]["learner_step"] <= stopped and learner[-1]["replay_size"] > 0
+    kept = sorted({*range(20, stopped + 1, 20), stopped})[-3:]
+    assert [p.name for p in list_checkpoints(run / "checkpoints")] == [f"step-{s:09d}" for s in kept]
 
-    process = launch("--resume", str(run), "--backend", "ray", "--set", "launch.max_learner_steps=170")
+    target = (stopped // 20 + 2) * 20  # at least 20 steps more, on a checkpoint and a row
+    process = launch("--resume", str(run), "--backend", "ray", "--set", f"launch.max_learner_steps={target}")
     try:
-        output, _ = process.communicate(timeout=300)
+        output, _ = process.communicate(timeout=600)
     finally:
         process.kill()
     assert process.returncode == 0, output
+    assert f"reached launch.max_learner_steps = {target}" in output
     resumed = read_metrics(metrics, "learner")[len(learner) :]
-    assert resumed[0]["learner_step"] == 155 and resumed[-1]["learner_step"] == 170
-    assert int(list_checkpoints(run / "checkpoints")[-1].name.removeprefix("step-")) == 170
+    assert resumed[0]["learner_step"] == (stopped // 5 + 1) * 5 and resumed[-1]["learner_step"] == target
+    assert int(list_checkpoints(run / "checkpoints")[-1].name.removeprefix("step-")) == target
     assert left_in_shm(before) == set()  # replay segments and their lock files: all removed
     assert not [p for p in psutil.process_iter(["name"]) if p.info["name"] in ("gcs_server", "raylet")]
 

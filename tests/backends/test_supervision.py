@@ -89,3 +89,22 @@ def test_a_silent_evaluator_is_reported_and_killed_like_an_actor(tmp_path):
     )
     unwatched._check_stalls()
     assert unwatched.killed == [] and unwatched.said == []
+
+
+def test_a_role_still_starting_is_judged_by_start_seconds_not_by_the_stall_limits(tmp_path):
+    # A slow machine or a cold node can take minutes to import and build envs before the first beat.
+    launch = {"actors": 2, "stall_seconds": 5, "stall_restart_seconds": 20, "start_seconds": 120}
+    watched, run = _watched(tmp_path, {"launch": launch}, {"actor-0": 100, "actor-1": 130, "evaluator": 50})
+    _silent(heartbeat_file(run.logs, 1), 200)  # a beat of its previous start, before this one: still starting
+    watched._check_stalls()
+    assert watched.killed == ["actor-1"] and len(watched.said) == 1, watched.said
+    assert watched.said[0].startswith("actor-1 has shown no sign of life in the 130 s since it was started")
+    assert "launch.start_seconds = 120" in watched.said[0] and "actor-1" not in watched.started_at
+    Heartbeat(heartbeat_file(run.logs, 0))  # actor-0 is up; from now on the stall limits judge it
+    _silent(heartbeat_file(run.logs, 0), 8)
+    watched._check_stalls()
+    assert watched.said[-1].startswith("actor-0 has shown no sign of life for 8 s (launch.stall_seconds = 5")
+    assert watched.killed == ["actor-1"]  # the evaluator, 50 s into its start without a beat, is left to start
+    never, _ = _watched(tmp_path / "never", {"launch": {**launch, "start_seconds": None}}, {"actor-0": 10_000})
+    never._check_stalls()
+    assert never.killed == [] and never.said == []

@@ -140,8 +140,11 @@ def test_the_web_viewer_shows_a_non_blank_dashboard(tmp_path):
     screenshot_dashboard(tmp_path / "run", out)
     image = np.asarray(Image.open(out).convert("RGB"))
     assert image.shape[1] == 1600 and image.shape[0] > 500
-    time.sleep(1)  # SIGTERM to trail-dashboard stops the viewer it started, not just its wrapper
-    assert not _processes_mentioning(str(tmp_path / "run"))
+    # SIGTERM to trail-dashboard stops the viewer it started, not just its wrapper.
+    deadline = time.monotonic() + 120  # a hang guard
+    while left := _processes_mentioning(str(tmp_path / "run")):
+        assert time.monotonic() < deadline, f"still running after the dashboard stopped: {left}"
+        time.sleep(0.1)
     # Drawn: plots and frames give ~26,000 distinct colours; the viewer's loading page (anti-aliased text on
     # a flat background) ~700, a blank or error page a handful.
     colours = np.unique(image.reshape(-1, 3), axis=0)

@@ -23,7 +23,7 @@ def write_spec(path: Path, **changes) -> Path:
         "tasks": ["jaco/lift"],
         "methods": {"trail": {"config": str(ROOT / "configs" / "ci.yaml")}},
         "seeds": 1,
-        "budget": "40steps,150s",
+        "budget": "120steps",  # ends on its steps: no wall limit decides it on a slow machine
     } | changes
     path.write_text(yaml.safe_dump(spec))
     return path
@@ -61,28 +61,28 @@ def test_a_matrix_cell_runs_resumes_after_ctrl_c_is_skipped_when_done_and_is_rep
     run = out / "jaco" / "lift" / "trail" / "seed0"
     archive = ["--archive", str(tmp_path / "archive")]
     first = experiment("--spec", str(spec), "--out", str(out), *archive)
-    deadline = time.monotonic() + 240
+    deadline = time.monotonic() + 900  # a hang guard
     while not any(r.get("learner_step", 0) >= 10 for r in _rows(run, "learner")):
         assert first.poll() is None, first.communicate()[0]
-        assert time.monotonic() < deadline, "no learner steps within 240 s"
+        assert time.monotonic() < deadline, "no learner steps within 900 s"
         time.sleep(0.2)
     first.send_signal(signal.SIGINT)
-    output = first.communicate(timeout=120)[0]
+    output = first.communicate(timeout=600)[0]
     assert first.returncode == 130, output
     assert "resumes on the next run" in output
     end = json.loads((run / "run.json").read_text())["end"]
     assert end["complete"] is False and end["reason"] == "SIGINT received"
     stopped_at = _rows(run, "learner")[-1]["learner_step"]
-    assert stopped_at < 40
+    assert stopped_at < 120
 
     again = experiment("--out", str(out), *archive)  # the stored spec: no matrix flags needed to resume
-    output = again.communicate(timeout=300)[0]
+    output = again.communicate(timeout=1200)[0]
     assert again.returncode == 0, output
     assert "jaco/lift trail seed0: resumed" in output and "finished in" in output
     state = json.loads((run / "run.json").read_text())
-    assert state["end"]["complete"] is True and state["wall_seconds"] <= 150 + 30
+    assert state["end"]["complete"] is True and state["end"]["reason"] == "reached launch.max_learner_steps = 120"
     steps = [r["learner_step"] for r in _rows(run, "learner")]
-    assert steps[-1] == 40 and min(s for s in steps if s > stopped_at) <= stopped_at + 10  # continued, not restarted
+    assert steps[-1] == 120 and min(s for s in steps if s > stopped_at) <= stopped_at + 10  # continued, not restarted
     report = (out / "report.md").read_text()
     assert "| jaco/lift | trail |" in report and "| 1/1 |" in report
     assert (out / "curves-jaco-lift.png").stat().st_size > 0
@@ -90,7 +90,7 @@ def test_a_matrix_cell_runs_resumes_after_ctrl_c_is_skipped_when_done_and_is_rep
 
     assert (tmp_path / "archive" / "runs" / "jaco" / "lift" / "trail" / "seed0.json").is_file()
     third = experiment("--out", str(out), *archive)
-    output = third.communicate(timeout=120)[0]
+    output = third.communicate(timeout=600)[0]
     assert third.returncode == 0 and "jaco/lift trail seed0: finished in the archive" in output, output
 
 

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -62,11 +64,24 @@ def test_relative_out_run_dir_and_demos_work_from_any_working_directory(tmp_path
 
 @pytest.mark.slow
 def test_plain_trail_launch_records_its_demos_and_trains(tmp_path: Path) -> None:
-    """The README's main command exactly, its 10 minutes shortened: the paper's TRAIL on jaco/lift from pixels,
-    its learner compiled as by default."""
-    launched = _run(sys.executable, "-m", "trail.cli.launch", "--set", "launch.max_wall_seconds=150", cwd=tmp_path,
-                    timeout=900, compile_=True)  # fmt: skip
-    assert launched.returncode == 0, launched.stdout[-2000:] + launched.stderr[-2000:]
+    """The README's main command exactly: the paper's TRAIL on jaco/lift from pixels, its learner compiled as by
+    default; stopped by Ctrl-C once its learner has written a row (the 10-minute wall limit, on a slow machine,
+    could end it first only after 10 minutes of training)."""
+    env = {k: v for k, v in os.environ.items() if k != "TORCH_COMPILE_DISABLE"}
+    process = subprocess.Popen([sys.executable, "-m", "trail.cli.launch"], cwd=tmp_path, env=env,
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 3600  # a hang guard: the demos alone take minutes on 2 cores
+        runs = tmp_path / "runs"
+        while not (runs.is_dir() and any(_learner_steps(run) >= 1 for run in runs.iterdir())):
+            assert process.poll() is None, process.communicate()[0][-2000:]
+            assert time.monotonic() < deadline, "no learner row within an hour"
+            time.sleep(1.0)
+        process.send_signal(signal.SIGINT)
+        output, _ = process.communicate(timeout=600)
+    finally:
+        process.kill()
+    assert process.returncode == 0, output[-2000:]
     [run] = (tmp_path / "runs").iterdir()  # the default relative run directory, runs/<date>-<time>
     train_id, holdout_id = demos.dataset_ids("jaco/lift", {"observation": "pixels", "image_size": 64,
                                                            "episode_length": 200})  # fmt: skip
@@ -76,4 +91,6 @@ def test_plain_trail_launch_records_its_demos_and_trains(tmp_path: Path) -> None
     assert "encoders compiled, precision torch.float32" in (run / "logs" / "learner.log").read_text()
     assert list_checkpoints(run / "checkpoints")  # and wrote its final checkpoint
     end = json.loads((run / "run.json").read_text())["end"]
-    assert end["reason"] == "reached launch.max_wall_seconds = 150" and end["code"] == 0
+    assert end["reason"] == "SIGINT received" and end["code"] == 0
+    config = (run / "config.yaml").read_text()
+    assert "  max_wall_seconds: 600.0\n" in config  # the default job's budget, as the README says

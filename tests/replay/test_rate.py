@@ -49,15 +49,13 @@ def test_a_writer_and_a_sampler_settle_on_the_ratio():
 
     writer = threading.Thread(target=write)
     writer.start()
-    batches = 0
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline:
-        replay.sample(8, timeout=5.0)
-        batches += 1
+    batches = 60  # each one waits for the writer whenever the ratio says so; the timeout is a hang guard
+    for _ in range(batches):
+        replay.sample(8, timeout=120.0)
     stop.set()
-    writer.join(10)
+    writer.join(60)
     inserted, sampled = replay.tables["agent"].traffic()
-    assert sampled == 8 * batches and batches > 20
+    assert sampled == 8 * batches
     error = replay.rate.error
     assert abs(4.0 * inserted - sampled - 4.0 * 50) <= error + 4.0 * 5  # within the band, up to one chunk
     replay.close()
@@ -104,12 +102,12 @@ def test_a_writer_of_long_chunks_is_not_starved_by_one_of_short_chunks():
     writers = [threading.Thread(target=write, args=(size,)) for size in inserted]
     for writer in writers:
         writer.start()
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline:
+    deadline = time.monotonic() + 300.0  # a hang guard: a starved writer never gets its 10 inserts
+    while min(inserted.values()) < 10 and time.monotonic() < deadline:
         with contextlib.suppress(ReplayError):
             replay.sample(8, timeout=0.2)
     stop.set()
     for writer in writers:
-        writer.join(10)
+        writer.join(60)
     replay.close()
     assert inserted[40] >= 10 and inserted[5] >= 10, inserted

@@ -32,11 +32,15 @@ def pattern(codes: np.ndarray) -> np.ndarray:
     return ((codes * 31 + np.arange(np.prod(SHAPE))) % 251).astype(np.uint8).reshape(-1, *SHAPE)
 
 
-def _writer(handle, writer: int, seconds: float, results) -> None:
+MIN_EPISODES = 40  # per writer: 2 x 40 x 26 frames through a ring of 300, which turns over about 7 times
+ENOUGH_BATCHES = 30
+
+
+def _writer(handle, writer: int, enough, results) -> None:
+    """Write episodes until the reader has seen enough (and at least MIN_EPISODES, so the ring turns over)."""
     replay = LocalReplay.connect(handle)
     chunks = episodes = 0
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
+    while episodes < MIN_EPISODES or not enough.is_set():
         codes = writer * 1_000_000 + episodes * 100 + np.arange(STEPS + 1)  # exact in float32 (< 2**24)
         observations = {"pixels_front": pattern(codes), "code": codes[:, None].astype(np.float32)}
         for chunk in episode_chunks(
@@ -45,7 +49,7 @@ def _writer(handle, writer: int, seconds: float, results) -> None:
         ):  # fmt: skip
             replay.insert(chunk)
             chunks += 1
-            time.sleep(0.002)  # a few env steps' worth; the ring still turns over several times a second
+            time.sleep(0.002)  # a few env steps' worth, so the reader samples while the ring turns over
         episodes += 1
     replay.close()
     results.put((writer, episodes, chunks))
@@ -56,15 +60,18 @@ def test_two_writers_and_a_reader_never_see_torn_frames():
     config = ReplayConfig(capacity=300, demo_fraction=0.0, constraint_batch_size=0, min_size=1)
     replay = LocalReplay.create(config, SPACE, ACTIONS)
     context = multiprocessing.get_context("spawn")
-    results = context.Queue()
-    writers = [context.Process(target=_writer, args=(replay.handle, w, 3.0, results)) for w in (1, 2)]
+    results, enough = context.Queue(), context.Event()
+    writers = [context.Process(target=_writer, args=(replay.handle, w, enough, results)) for w in (1, 2)]
     for process in writers:
         process.start()
     batches = 0
     seen_writers: set[int] = set()
     try:
-        deadline = time.monotonic() + 30
-        while any(p.is_alive() for p in writers) and time.monotonic() < deadline:
+        deadline = time.monotonic() + 600  # a hang guard: the writers stop once the reader has seen enough
+        while any(p.is_alive() for p in writers):
+            assert time.monotonic() < deadline, f"writers still running after {batches} batches"
+            if batches >= ENOUGH_BATCHES and seen_writers == {1, 2}:
+                enough.set()
             if replay.size() < 64:
                 time.sleep(0.01)
                 continue
@@ -77,10 +84,11 @@ def test_two_writers_and_a_reader_never_see_torn_frames():
             seen_writers |= set(codes // 1_000_000)
             batches += 1
         for process in writers:
-            process.join(30)
-        reports = [results.get(timeout=10) for _ in writers]
+            process.join(60)
+        reports = [results.get(timeout=60) for _ in writers]
         assert all(p.exitcode == 0 for p in writers)
-        assert batches > 20 and seen_writers == {1, 2}
+        assert batches >= ENOUGH_BATCHES and seen_writers == {1, 2}
+        assert all(episodes >= MIN_EPISODES for _, episodes, _ in reports)
         storage = replay.tables["agent"]
         total_chunks = sum(chunks for _, _, chunks in reports)
         assert storage.commits_since(0)[1] == total_chunks  # every chunk published exactly once
@@ -127,8 +135,8 @@ def test_shared_memory_is_unlinked_when_the_owner_stops(how):
         names = owner.stdout.readline().split()
         assert len(names) == 3 and len(_segments(names)) == 3
         owner.send_signal(how)
-        owner.wait(30)
-        deadline = time.monotonic() + 20  # after kill -9 Python's resource tracker unlinks them
+        owner.wait(60)
+        deadline = time.monotonic() + 120  # after kill -9 Python's resource tracker unlinks them
         while _segments(names) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert _segments(names) == []

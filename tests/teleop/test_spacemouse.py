@@ -41,7 +41,7 @@ def test_states_become_commands_with_a_dead_zone_and_a_grip_toggled_by_a_press()
 def test_the_reading_thread_keeps_the_latest_command_and_closes_the_device():
     device = RecordedDevice([_state(), _state(z=0.7, yaw=0.4)])
     mouse = SpaceMouse(device)
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + 120  # a hang guard
     while mouse.command() != Command(z=0.7, yaw=0.4):
         assert time.monotonic() < deadline
         time.sleep(0.01)

@@ -91,15 +91,25 @@ class Supervisor(abc.ABC):
 
     def _check_stalls(self) -> None:
         """Report each actor, and the evaluator, silent for `launch.stall_seconds` (once per stall); kill one
-        silent past `launch.stall_restart_seconds`, so that it is started again."""
-        from trail.lifeline import alive_file, silent_for
+        silent past `launch.stall_restart_seconds`, so that it is started again. A role that has not yet beaten
+        since its start is starting, not stalled: only `launch.start_seconds` without a beat has it restarted."""
+        from trail.lifeline import alive_file, beaten_since, silent_for
 
         cfg = self.config.launch
         names = [f"actor-{actor_id}" for actor_id in range(cfg.actors)]
         for name in [*names, *(["evaluator"] if self.config.eval.episodes > 0 else [])]:
             if name not in self.started_at:
                 continue
-            silent = silent_for(alive_file(self.run.logs, name), self.started_at[name])
+            heartbeat, started = alive_file(self.run.logs, name), self.started_at[name]
+            silent = silent_for(heartbeat, started)
+            if not beaten_since(heartbeat, started):
+                if cfg.start_seconds is not None and silent >= cfg.start_seconds:
+                    self._say(f"{name} has shown no sign of life in the {silent:.0f} s since it was started "
+                              f"(launch.start_seconds = {cfg.start_seconds:g}; see {self.run.logs / name}.log): "
+                              "killing it to start it again")  # fmt: skip
+                    del self.started_at[name]
+                    self._kill(name)
+                continue
             if silent < cfg.stall_seconds:
                 if name in self.stalled:
                     self.stalled.discard(name)
