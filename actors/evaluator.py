@@ -28,11 +28,12 @@ from trail.media import EVAL_EPISODE, spaced_indices
 from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
 from trail.saliency import discriminator_saliency
-from trail.tasks.replays import LateFrames, late_frames
+from trail.tasks.replays import LateFrames, late_frames, paired_frames
 
 log = logging.getLogger(__name__)
 SCORE_BATCH = 256  # frames per discriminator forward pass when scoring stored frames
 RELIANCE_EPISODES = 10  # training demonstrations the reliance probe replays in the agent's body
+RANDOM_TWIN_EPISODES = 5  # random-policy episodes of the colour-effect probe on TRAIL-Random's kind of frames
 
 
 @dataclasses.dataclass
@@ -66,21 +67,34 @@ def score_frames(networks: ActingNetworks, observations: dict[str, np.ndarray]) 
     return _sigmoid(frame_logits(networks, observations))
 
 
-def late_demo_figures(networks: ActingNetworks, late: LateFrames | None) -> dict[str, float]:
+def late_demo_figures(networks: ActingNetworks, late: LateFrames | None, prefix: str = "") -> dict[str, float]:
     """D on the late demonstration frames as recorded and replayed in the agent's body: mean scores, mean
-    logits and the reliance ratio (agent body / recorded; near 1 for a D that rewards the task, near 0 for one
-    that reads the body's colour). Empty without a discriminator or such frames."""
+    logits, the colour effect (the mean logit as recorded minus in the agent's body, where the agent's reward is
+    decided) and the reliance ratio (agent body / recorded; near 1 for a D that rewards the task, near 0 for one
+    that reads the body's colour), each key after `prefix` (``holdout_`` for held-out demonstrations). Empty
+    without a discriminator or such frames."""
     if networks.discriminator is None or late is None or not late.recorded:
         return {}
     recorded, replayed = frame_logits(networks, late.recorded), frame_logits(networks, late.replayed)
     score, body = float(_sigmoid(recorded).mean()), float(_sigmoid(replayed).mean())
-    return {
+    figures = {
         "d_late_demos": score,
         "d_late_demos_agent_body": body,
         "late_demos_logit": float(recorded.mean()),
         "late_demos_agent_body_logit": float(replayed.mean()),
+        "late_demos_colour_effect": float((recorded - replayed).mean()),
         "reliance_ratio": body / max(score, 1e-12),
     }
+    return {prefix + key: value for key, value in figures.items()}
+
+
+def colour_effect(networks: ActingNetworks, pairs: LateFrames | None) -> dict[str, float]:
+    """The colour effect on constraining frames: D's mean logit on them in the expert's setting minus on their
+    twins in the agent's (the same states, other looks). Empty without a discriminator or such frames."""
+    if networks.discriminator is None or pairs is None or not pairs.recorded:
+        return {}
+    effect = frame_logits(networks, pairs.recorded) - frame_logits(networks, pairs.replayed)
+    return {"constraint_colour_effect": float(effect.mean())}
 
 
 def _sigmoid(logits: np.ndarray) -> np.ndarray:
@@ -181,10 +195,14 @@ class Evaluator:
         holdout_demos: dict[str, np.ndarray] | None = None,
         save_media: Callable[[str, dict[str, np.ndarray]], str] | None = None,
         late_demos: LateFrames | None = None,
+        late_holdout: LateFrames | None = None,
+        constraint_pairs: LateFrames | None = None,
     ):
         self.config, self.params, self.env = config, params, env
         self.train_demos, self.holdout_demos = train_demos, holdout_demos
         self.late_demos = late_demos  # demonstrations' late frames, also replayed in the agent's body
+        self.late_holdout = late_holdout  # the same of held-out demonstrations
+        self.constraint_pairs = constraint_pairs  # constraining frames and their agent-body twins
         # (name, arrays) -> the saved file's path for the row; None, or an env without camera: no images.
         self.save_media = save_media if camera_keys(env.observation_space) else None
         self.media_due = 0  # the learner step from which the next evaluation records its first episode
@@ -226,6 +244,8 @@ class Evaluator:
             "d_holdout_demos": mean_score(self.networks, self.holdout_demos, limit),
             "d_agent": summary["d_agent"],
             **late_demo_figures(self.networks, self.late_demos),
+            **late_demo_figures(self.networks, self.late_holdout, "holdout_"),
+            **colour_effect(self.networks, self.constraint_pairs),
         }
 
     def episode_media(self, result: EpisodeResult, frames: int = 8) -> dict[str, np.ndarray]:
@@ -292,7 +312,7 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
 
     env = params = metrics = None
     try:
-        train = holdout = late = None
+        train = holdout = late = late_holdout = pairs = None
         env = env_from_config(config.env, seed=config.eval.seed)
         beat()
         if uses_discriminator(config):
@@ -303,17 +323,23 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
             else:
                 limit = config.eval.demo_frames
                 episodes = load_demos(paths.train, config.env)
+                held_out = load_demos(paths.holdout, config.env) if paths.holdout else []
                 train = demo_frames(episodes, limit)
-                holdout = demo_frames(load_demos(paths.holdout, config.env), limit) if paths.holdout else None
+                holdout = demo_frames(held_out, limit) if paths.holdout else None
                 if demos_look_different(config):  # the reliance probe: the demos replayed in the agent's body
                     beat()
                     late = late_frames(env, episodes[:RELIANCE_EPISODES])
                     beat()
-                    logger.info("reliance probe: %d demonstrations replayed in the agent's body", late.episodes)
+                    late_holdout = late_frames(env, held_out[:RELIANCE_EPISODES]) if held_out else None
+                    beat()
+                    pairs = _constraint_pairs(config, env, episodes, paths.train)
+                    beat()
+                    logger.info("reliance probe: %d demonstrations (%d held out) replayed in the agent's body",
+                                late.episodes, 0 if late_holdout is None else late_holdout.episodes)  # fmt: skip
         params = params_handle.connect()
         metrics = MetricsWriter(run.metrics_file)
         save = functools.partial(save_media, run.path) if config.rerun.record else None
-        evaluator = Evaluator(config, params, env, train, holdout, save, late)
+        evaluator = Evaluator(config, params, env, train, holdout, save, late, late_holdout, pairs)
         logger.info(
             "evaluating %d episodes (seeds from %d) every %d learner steps", config.eval.episodes,
             config.eval.seed, config.eval.period,
@@ -333,3 +359,20 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
         for resource in (env, params, metrics):
             if resource is not None:
                 resource.close()
+
+
+def _constraint_pairs(config: Config, env: gym.Env, episodes: Sequence[Any], demos: str) -> LateFrames | None:
+    """TRAIL's kind of constraining frames in the expert's setting with their agent-body twins: the first K
+    frames of the demonstrations replayed, paired random-policy episodes, or branches from demonstration states
+    (None for GAIL: it has no sets)."""
+    if config.learner.method != "trail":
+        return None
+    if config.replay.constraint_source == "early":
+        return paired_frames(env, episodes[:RELIANCE_EPISODES], 0, config.replay.constraint_frames)
+    from trail.actors.random_policy import branch_twins, random_twins
+
+    if config.replay.constraint_source == "branches":
+        return branch_twins(config, demos, RELIANCE_EPISODES, seed=config.eval.seed + 1_000_003)
+
+    count = min(config.replay.random_episodes, RANDOM_TWIN_EPISODES)  # each rendered twice on pixels
+    return random_twins(config, demos, count, seed=config.eval.seed + 1_000_003)

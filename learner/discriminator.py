@@ -44,8 +44,13 @@ def discriminator_step(
         cameras = augment_cameras(cameras, config.augment, generator)
     penalised = _penalty_inputs(discriminator, joined, cameras) if config.gradient_penalty > 0 else []
     dtype = None if penalised else precision
-    with autocast(next(discriminator.parameters()).device, dtype):
-        logits = discriminator(joined, cameras)
+    device = next(discriminator.parameters()).device
+    noise = None
+    if config.feature_noise > 0 and discriminator.encoder.feature_dim:  # the features' augmentation
+        shape = (sum(sizes), discriminator.encoder.feature_dim)
+        noise = config.feature_noise * torch.randn(shape, generator=generator, device=generator.device).to(device)
+    with autocast(device, dtype):
+        logits = discriminator(joined, cameras, noise)
     logits = logits.float().split(sizes)
     if len(sets) == 4:
         loss, metrics = losses.trail_discriminator_loss(

@@ -154,7 +154,10 @@ class Learner:
         agent = batch.discriminator_agent  # uniform agent rows, when the replay draws them
         if agent is None:
             agent = take(batch.observation, ~batch.is_demo)
-        sets = [take(batch.observation, batch.is_demo), dict(agent)]
+        expert = batch.discriminator_expert  # demo rows past the early frames, when those are constraining
+        if expert is None:
+            expert = take(batch.observation, batch.is_demo)
+        sets = [dict(expert), dict(agent)]
         if self.method == "trail":
             if batch.constraint_expert is None or batch.constraint_agent is None:
                 raise ValueError("method 'trail' needs a batch with constraint_expert and constraint_agent sets")

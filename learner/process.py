@@ -42,7 +42,18 @@ def learner_threads(config: Config) -> int:
 
 
 def uses_random_tables(config: Config) -> bool:
-    return constraint_set_size(config) > 0 and config.replay.constraint_source == "random"
+    """Whether TRAIL's constraining sets come from the random tables (random-policy episodes or branches)."""
+    return constraint_set_size(config) > 0 and config.replay.constraint_source in ("random", "branches")
+
+
+def random_table_frames(config: Config) -> int:
+    """The capacity each random table needs (0: none)."""
+    if not uses_random_tables(config):
+        return 0
+    replay = config.replay
+    if replay.constraint_source == "branches":
+        return replay.branches * (replay.branch_length + 1)
+    return replay.random_episodes * (config.env.episode_length + 1)
 
 
 class LearnerRun:
@@ -146,10 +157,12 @@ def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], repla
         if resume_from is not None:
             job.restore(resume_from)
         elif uses_random_tables(config):
-            from trail.actors.random_policy import fill_random_tables
+            from trail.actors.random_policy import fill_branch_tables, fill_random_tables
 
-            frames = fill_random_tables(config, replay, demos.train, seed=config.learner.seed)
-            log.info("recorded %d random-policy frames for the constraining sets", frames)
+            fill = fill_branch_tables if config.replay.constraint_source == "branches" else fill_random_tables
+            frames = fill(config, replay, demos.train, seed=config.learner.seed)
+            log.info("recorded %d %s frames for the constraining sets", frames, config.replay.constraint_source
+                     .replace("random", "random-policy").replace("branches", "demo-branch"))  # fmt: skip
         finished = job.train(stop.is_set)
         if finished:
             done.set()

@@ -35,9 +35,12 @@ class Chain:
 class TableIndex:
     """Priorities (`alpha` applied) over the ready transitions of `storage`, plus its early-frame set and,
     with `uniform`, weight 1 on every committed frame (for D's rows, drawn without priority: an episode's final
-    frame, where actor early stopping cut it, included, though it starts no transition)."""
+    frame, where actor early stopping cut it, included, though it starts no transition). With `ordinary`, also
+    weight 1 on every committed frame past the early ones: D's ordinary rows when the early frames are TRAIL's
+    constraining set, which the paper scores by the constraint term alone."""
 
-    def __init__(self, storage: EpisodeStorage, n_step: int, early_frames: int, alpha: float, uniform: bool = False):
+    def __init__(self, storage: EpisodeStorage, n_step: int, early_frames: int, alpha: float, uniform: bool = False,
+                 ordinary: bool = False):  # fmt: skip
         capacity = storage.capacity
         self.storage, self.n_step, self.early_frames, self.alpha = storage, n_step, early_frames, alpha
         # One row per slot, so a sampled batch's bookkeeping is one gather: the frame's absolute position while
@@ -50,6 +53,7 @@ class TableIndex:
         self.priorities = SumTree(capacity)
         self.early = SumTree(capacity)  # weight 1 on the first `early_frames` frames of every episode
         self.uniform = SumTree(capacity) if uniform else None
+        self.ordinary = SumTree(capacity) if ordinary else None
         self.max_priority = 1.0
         self._size = 0  # ready slots, kept as a count: summing `ready` per batch costs more than the tree
         self._seen_counters: tuple[int, int] | None = None
@@ -98,6 +102,8 @@ class TableIndex:
         self.early.update(slots, 0.0)
         if self.uniform is not None:
             self.uniform.update(slots, 0.0)
+        if self.ordinary is not None:
+            self.ordinary.update(slots, 0.0)
 
     def _add_chunk(self, start: int, frames: int) -> None:
         arrays = self.storage.arrays
@@ -113,10 +119,12 @@ class TableIndex:
         kind = arrays["kind"][slots]
         if kind[-1] != FINAL:
             self._open[episode] = (int(slots[-1]), start + frames - 1)
-        early = slots[arrays["step"][slots] < self.early_frames]
-        self.early.update(early, 1.0)
+        is_early = arrays["step"][slots] < self.early_frames
+        self.early.update(slots[is_early], 1.0)
         if self.uniform is not None:
             self.uniform.update(slots, 1.0)
+        if self.ordinary is not None:
+            self.ordinary.update(slots[~is_early], 1.0)
         waiting = self._pending.pop(episode, np.empty(0, np.int64))
         # A waiting slot may have been overwritten since (by another episode, or by this one's later frames):
         # only still-live, not-yet-ready slots of this episode wait on, each once, or `_size` would drift.
@@ -171,6 +179,13 @@ class TableIndex:
         if self.uniform is None:
             raise ValueError("this TableIndex keeps no uniform tree: build it with uniform=True")
         return self.uniform.sample(count, generator)
+
+    def sample_ordinary(self, count: int, generator: np.random.Generator) -> np.ndarray:
+        """`count` committed frames' slots drawn uniformly from those past the first `early_frames` of their
+        episode (needs an index built with `ordinary`)."""
+        if self.ordinary is None:
+            raise ValueError("this TableIndex keeps no ordinary-frame tree: build it with ordinary=True")
+        return self.ordinary.sample(count, generator)
 
     def update(self, slots: np.ndarray, positions: np.ndarray, priorities: np.ndarray, fresh: bool = False) -> None:
         """New priorities (|TD| or loss values, before `alpha`) for slots that still hold the sampled frames.
@@ -250,8 +265,11 @@ class TableIndex:
         self.commits_seen, self.alive_from = (int(x) for x in state["scalars"])
         self.priorities.load_state(state["priorities"])
         self.early.load_state(state["early"])
+        live = self.position >= 0
         if self.uniform is not None:  # every live frame: derived from `position`, so checkpoints need not hold it
-            self.uniform.load_state((self.position >= 0).astype(np.float64))
+            self.uniform.load_state(live.astype(np.float64))
+        if self.ordinary is not None:  # likewise: the live frames past the early ones
+            self.ordinary.load_state((live & (self.storage.arrays["step"] >= self.early_frames)).astype(np.float64))
         self.max_priority = float(state["max_priority"])
         self._size, self._seen_counters = int(np.count_nonzero(self.ready)), None
         self._open = {int(e): (int(s), int(p)) for e, s, p in state["open"]}

@@ -119,9 +119,15 @@ class ReplaySampler:
         self.config, self.discount = config, discount
         k = config.constraint_frames
         uniform = config.discriminator_rows == "uniform"
-        self.agent = TableIndex(agent, config.n_step, k, config.alpha, uniform=uniform)
+        # With early-frame constraining sets, D's ordinary rows (expert and agent) are drawn from the frames past
+        # the first K of each episode: those K are scored by the constraint term only (paper section 4).
+        self.separate_early = config.constraint_source == "early" and config.constraint_batch_size > 0
+        self.agent = TableIndex(agent, config.n_step, k, config.alpha, uniform=uniform,
+                                ordinary=uniform and self.separate_early)  # fmt: skip
         demo_alpha = config.alpha if config.demo_prioritized else 0.0
-        self.demos = TableIndex(demos, config.n_step, k, demo_alpha) if demos is not None else None
+        self.demos = (
+            TableIndex(demos, config.n_step, k, demo_alpha, ordinary=self.separate_early) if demos is not None else None
+        )
         # Random-policy constraining sets use every frame of those episodes.
         big = np.iinfo(np.int32).max
         self.random = {
@@ -179,6 +185,8 @@ class ReplaySampler:
                 rows["reward"] = batch_size
             if self.agent.uniform is not None:
                 rows["discriminator_agent"] = n_agent
+            if self._apart(n_constraint) and n_demo:
+                rows["discriminator_expert"] = n_demo
             storage = self.agent.storage
             sets = self._buffers[key] = [_Buffers(storage, rows, n, n_agent, self.pin_memory) for _ in range(2)]
         buffers = sets[self._flip]  # a retry refills the same set: the previous batch stays valid
@@ -218,10 +226,14 @@ class ReplaySampler:
 
         constraints_stale = self._constraints(n_constraint, buffers) if n_constraint else False
         uniform_positions = None
+        apart = self._apart(n_constraint)
         if self.agent.uniform is not None and n_agent:
-            slots = self.agent.sample_uniform(n_agent, self.generator)
+            slots = self._ordinary(self.agent, n_agent) if apart else self.agent.sample_uniform(n_agent, self.generator)
             uniform_positions = self.agent.position[slots]
             _gather(self._planned(buffers, AGENT, "discriminator_agent", slice(None)), slots)
+        if apart and n_demo:  # the demo table is never overwritten: nothing to check
+            slots = self._ordinary(self.demos, n_demo)
+            _gather(self._planned(buffers, DEMO, "discriminator_expert", slice(None)), slots)
         # Seqlock-style check: a slot reserved by a writer since the refresh may have been torn while we read it.
         # Only s_t's position needs checking: the window's later frames were reserved after it, so outlive it.
         if constraints_stale:
@@ -247,6 +259,7 @@ class ReplaySampler:
             constraint_expert=buffers.torch["expert"] if n_constraint else None,
             constraint_agent=buffers.torch["agent"] if n_constraint else None,
             discriminator_agent=buffers.torch["discriminator_agent"] if uniform_positions is not None else None,
+            discriminator_expert=buffers.torch["discriminator_expert"] if apart and n_demo else None,
         )
         self._flip ^= 1
         if len(slot_parts) == 1:
@@ -255,13 +268,24 @@ class ReplaySampler:
             keys = SampleKeys(buffers.table, np.concatenate(slot_parts), np.concatenate(position_parts), self.epoch)
         return SampledBatch(batch, keys)
 
+    def _apart(self, n_constraint: int) -> bool:
+        """Whether this batch keeps the early frames out of D's ordinary rows: its constraining sets are them."""
+        return self.separate_early and n_constraint > 0
+
+    def _ordinary(self, index: TableIndex, count: int) -> np.ndarray:
+        if index.ordinary is None or not index.ordinary.total > 0:
+            k = self.config.constraint_frames
+            raise ReplayError(f"no frames past the first {k} of an episode yet to draw D's rows from")
+        return index.sample_ordinary(count, self.generator)
+
     def _constraints(self, count: int, buffers: _Buffers) -> bool:
         """Fill the expert and agent constraining sets; True if a writer may have overwritten one of their frames."""
-        if self.config.constraint_source == "random":
+        source = self.config.constraint_source
+        if source in ("random", "branches"):  # both live in the random tables
             sources = {role: self.random.get(role) for role in ("expert", "agent")}
             missing = [role for role, index in sources.items() if index is None or index.early_size == 0]
             if missing:
-                raise ReplayError(f"constraint_source 'random' needs random-policy frames for {', '.join(missing)}")
+                raise ReplayError(f"constraint_source {source!r} needs random-table frames for {', '.join(missing)}")
         else:
             if self.demos is None or self.demos.early_size == 0:
                 raise ReplayError("early-frame constraining sets need demonstrations in the demo table")

@@ -28,24 +28,31 @@ def replay_observations(env: gym.Env, episode: Episode) -> dict[str, np.ndarray]
 
 @dataclasses.dataclass(frozen=True)
 class LateFrames:
-    """The second half of each episode's frames as recorded and as replayed in another env, concatenated."""
+    """Frames of each episode (by default its second half) as recorded and as replayed in another env,
+    concatenated: frame i of `replayed` is frame i of `recorded` in the other env's looks."""
 
     recorded: dict[str, np.ndarray]
     replayed: dict[str, np.ndarray]
     episodes: int
 
 
-def late_frames(env: gym.Env, episodes: Sequence[Episode]) -> LateFrames:
-    """`episodes`' late frames (from half their length on) as recorded and as `env` shows them."""
+def paired_frames(env: gym.Env, episodes: Sequence[Episode], start: int | None = None,
+                  stop: int | None = None) -> LateFrames:  # fmt: skip
+    """`episodes`' frames [start:stop] (None: half their length, the end) as recorded and as `env` shows them."""
     recorded: list[dict[str, np.ndarray]] = []
     replayed: list[dict[str, np.ndarray]] = []
     for episode in episodes:
         frames = replay_observations(env, episode)
-        half = (len(episode.actions) + 1) // 2  # of the T + 1 frames
-        recorded.append({key: value[half:] for key, value in episode.observations.items()})
-        replayed.append({key: value[half:] for key, value in frames.items()})
+        first = (len(episode.actions) + 1) // 2 if start is None else start  # of the T + 1 frames
+        recorded.append({key: value[first:stop] for key, value in episode.observations.items()})
+        replayed.append({key: value[first:stop] for key, value in frames.items()})
 
     def join(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
         return {key: np.concatenate([part[key] for part in parts]) for key in parts[0]} if parts else {}
 
     return LateFrames(join(recorded), join(replayed), len(episodes))
+
+
+def late_frames(env: gym.Env, episodes: Sequence[Episode]) -> LateFrames:
+    """`episodes`' late frames (from half their length on) as recorded and as `env` shows them."""
+    return paired_frames(env, episodes)

@@ -91,6 +91,7 @@ def test_shipped_configs_validate(path):
         ("replay.demo_fraction=0", ["replay.demo_fraction", "at least one demonstration"]),
         ("batch_size", ["batch_size", "section.key=value"]),
         ("replay.constraint_frames=200", ["replay.constraint_frames = 200", "env.episode_length = 200"]),
+        ("replay.discriminator_rows=prioritized", ["replay.discriminator_rows = prioritized", "expected uniform"]),
         ("learner.method=oracle learner.demos_in_rl=false", ["learner.demos_in_rl", "oracle"]),
         ("learner.reward_clip=support learner.discount=1", ["learner.reward_clip", "learner.discount < 1"]),
         ("learner.reward_clip=all", ["learner.reward_clip", "'none' or 'support'"]),

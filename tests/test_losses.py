@@ -342,3 +342,45 @@ def test_gradient_penalty_of_a_linear_discriminator_is_its_squared_weight_norm()
     penalty = losses.gradient_penalty(x @ w, [x])
     assert penalty.item() == pytest.approx(1 + 4 + 0.25)
     assert penalty.requires_grad
+
+
+def test_ranking_auc_counts_the_pairs_the_expert_frame_wins_ties_as_half():
+    # Expert [2, 0, -1] against agent [1, 0]: 2 beats both, 0 ties 0 and loses to 1, -1 loses both: (2 + 0.5) / 6.
+    auc = losses.ranking_auc(torch.tensor([2.0, 0.0, -1.0]), torch.tensor([1.0, 0.0]))
+    assert float(auc) == pytest.approx(2.5 / 6)
+    # Both sets on the agent side of 0 (accuracy exactly 1/2) but fully ranked: AUC 1, the constraint can see it.
+    expert, agent = torch.tensor([-1.0, -2.0]), torch.tensor([-5.0, -6.0])
+    assert float(losses.discriminator_accuracy(expert, agent)) == 0.5 and float(losses.ranking_auc(expert, agent)) == 1
+    assert float(losses.ranking_auc(agent, expert)) == 0.0
+    _, metrics = losses.trail_discriminator_loss(torch.zeros(4), torch.zeros(4), expert, agent)
+    assert float(metrics["constraint_auc"]) == 1.0
+
+
+def test_the_pairwise_term_is_2_log_cosh_of_half_each_pairs_gap_with_a_bounded_gradient():
+    expert = torch.tensor([1.0, -3.0], requires_grad=True)
+    agent = torch.tensor([0.0, 40.0])
+    # By hand: pairs' gaps 1, -39, -3, -43; 2 log cosh(d / 2) each, averaged over the 4 pairs.
+    expected = sum(2 * math.log(math.cosh(d / 2)) for d in (1.0, -39.0, -3.0, -43.0)) / 4
+    term = losses.pairwise_log_cosh(expert, agent)
+    assert float(term) == pytest.approx(expected, rel=1e-6)
+    term.backward()  # d/de_i = sum_j tanh((e_i - a_j) / 2) over the 2 x 2 pairs
+    by_hand = [sum(math.tanh((e - a) / 2) for a in (0.0, 40.0)) / 4 for e in (1.0, -3.0)]
+    assert expert.grad.tolist() == pytest.approx(by_hand, rel=1e-5)
+    assert float(losses.pairwise_log_cosh(torch.zeros(3), torch.zeros(5))) == 0.0  # alike: nothing to pull
+    far = torch.tensor([1e4], requires_grad=True)
+    losses.pairwise_log_cosh(far, torch.tensor([-1e4])).backward()
+    assert torch.isfinite(far.grad).all() and float(far.grad.abs().max()) <= 1.0  # never runs away
+
+
+def test_the_auc_rule_is_on_while_d_ranks_one_set_above_the_other_either_way():
+    ranked, reversed_ = (
+        (torch.tensor([-1.0, -2.0]), torch.tensor([-5.0, -6.0])),
+        (torch.tensor([-5.0]), torch.tensor([-1.0])),
+    )
+    assert float(losses.constraint_violated(*ranked, "auc")) == 1.0  # AUC 1, at accuracy exactly 1/2
+    assert float(losses.constraint_violated(*reversed_, "auc")) == 1.0  # AUC 0: ranked the other way
+    mixed = torch.tensor([1.0, -1.0, 2.0, -2.0]), torch.tensor([1.5, -1.5, 0.5, -0.5])
+    assert float(losses.ranking_auc(*mixed)) == 0.5 and float(losses.constraint_violated(*mixed, "auc")) == 0.0
+    term = losses.trail_constraint_term(*ranked, "pairwise", "auc")
+    assert float(term) == pytest.approx(float(losses.pairwise_log_cosh(*ranked)))
+    assert float(losses.trail_constraint_term(*mixed, "pairwise", "auc")) == 0.0  # off: no term

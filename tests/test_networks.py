@@ -97,6 +97,35 @@ def test_discriminator_feature_keys_pick_what_it_sees():
         Discriminator(space, feature_keys=["force"])
 
 
+def test_an_additive_discriminator_adds_each_keys_effect_whatever_the_others_are():
+    space = gym.spaces.Dict(
+        {key: gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32) for key, dim in (("offsets", 3), ("colour", 1))}
+    )
+    torch.manual_seed(0)
+    additive, joint = Discriminator(space, additive=True), Discriminator(space)
+    assert len(additive.heads) == 2 and not hasattr(additive, "head")
+    near, far = torch.zeros(5, 3), torch.randn(5, 3) * 3
+    expert, agent = torch.ones(5, 1), torch.zeros(5, 1)
+
+    def effect(d, offsets):  # the colour's effect on the logit at these arm positions
+        return d({"offsets": offsets, "colour": expert}) - d({"offsets": offsets, "colour": agent})
+
+    torch.testing.assert_close(effect(additive, near), effect(additive, far))  # the same wherever the arm is
+    assert not torch.allclose(effect(joint, near), effect(joint, far))  # one MLP on both can make it depend
+    with pytest.raises(ValueError, match="takes no camera"):
+        Discriminator(pixel_spaces(16)[0], additive=True)
+
+
+def test_feature_noise_shifts_the_standardised_features_only():
+    space, _ = features_spaces(dim=3, action_dim=1)
+    d = Discriminator(space)
+    d.encoder.fit_features({"features": torch.tensor([[0.0, 2.0, 4.0], [2.0, 4.0, 8.0]])})
+    obs, noise = {"features": torch.tensor([[1.0, 3.0, 6.0]])}, torch.tensor([[0.5, -1.0, 2.0]])
+    standard = d.encoder(obs)
+    torch.testing.assert_close(d(obs, feature_noise=noise), d.head(standard + noise).squeeze(-1))
+    torch.testing.assert_close(d(obs, feature_noise=torch.zeros(1, 3)), d(obs))
+
+
 def test_standardised_features_are_clipped():
     space, _ = features_spaces(dim=2, action_dim=1)
     nets = ActorCritic(space, 1)

@@ -34,6 +34,8 @@ class Batch:
     constraint_agent: Observation | None = None
     # With replay.discriminator_rows = uniform: agent frames drawn uniformly, for D instead of the agent rows.
     discriminator_agent: Observation | None = None
+    # With early-frame constraining sets: demonstration frames past the first K, for D instead of the demo rows.
+    discriminator_expert: Observation | None = None
 
     @property
     def size(self) -> int:

@@ -76,15 +76,27 @@ class Config(Section):
             if self.replay.demos is None:
                 raise ValueError(f"replay.demos = null with env.task {self.env.task!r}: TRAIL has no scripted expert"
                                  " for a user's env: expected a Minari dataset id or directory")  # fmt: skip
-            trail_random = self.learner.method == "trail" and self.replay.constraint_source == "random"
-            if trail_random and self.env.expert is None:
-                raise ValueError("replay.constraint_source = random with a user's env: expected env.expert, the task "
-                                 "spec of the demonstrator's setting the random policy also runs in")  # fmt: skip
+            source = self.replay.constraint_source
+            if self.learner.method == "trail" and source != "early" and self.env.expert is None:
+                raise ValueError(f"replay.constraint_source = {source} with a user's env: expected env.expert, the "
+                                 "task spec of the demonstrator's setting the random actions also run in")  # fmt: skip
         frames, length = self.replay.constraint_frames, self.env.episode_length
-        if self.learner.method == "trail" and self.replay.constraint_source == "early" and frames >= length:
+        trail_early = self.learner.method == "trail" and self.replay.constraint_source == "early"
+        if trail_early and frames >= length:
             raise ValueError(
                 f"replay.constraint_frames = {frames}: expected fewer than env.episode_length = {length} frames"
                 " (the first K frames of every episode are the constraining sets)"
+            )
+        if self.discriminator.additive and self.env.observation != "features":
+            raise ValueError(
+                f"discriminator.additive = true with env.observation = {self.env.observation!r}: an additive D sums"
+                " one MLP per feature key and takes no camera; expected env.observation = features"
+            )
+        if trail_early and self.replay.discriminator_rows == "prioritized":
+            raise ValueError(
+                "replay.discriminator_rows = prioritized with TRAIL's early-frame constraining sets: D's ordinary rows"
+                " would hold the constraining frames too (the paper scores those by the constraint term alone);"
+                " expected uniform"
             )
         demos = demo_rows(self)
         if demos < 1:

@@ -36,6 +36,9 @@ def blueprint() -> rrb.Blueprint:
         rrb.TimeSeriesView(origin="discriminator/constraint", name="TRAIL constraint: active, logits, gradient"),
         # With demos in another body: D on late demo frames replayed in the agent's body over as recorded.
         rrb.TimeSeriesView(origin="discriminator/reliance_ratio", name="Reliance ratio (agent body / recorded)"),
+        # The same frames' logit as recorded minus in the agent's body: where the agent's reward is decided (late
+        # demo frames) and where the constraint acts (its constraining frames).
+        rrb.TimeSeriesView(origin="discriminator/colour_effect", name="Colour effect (logit recorded - agent body)"),
     )
     episode = rrb.Vertical(
         rrb.Spatial2DView(origin="eval/episode/frames", name="Evaluation episode: frames, D(s), saliency"),

@@ -13,6 +13,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from trail.sections import ConstraintLoss, ConstraintRule
+
 Metrics = dict[str, Tensor]
 
 
@@ -111,8 +113,16 @@ def discriminator_accuracy(expert_logits: Tensor, agent_logits: Tensor) -> Tenso
     return 0.5 * (expert_logits >= 0).float().mean() + 0.5 * (agent_logits < 0).float().mean()
 
 
-ConstraintLoss = Literal["reversed", "flipped_labels", "symmetric"]
-ConstraintRule = Literal["accuracy", "score_gap"]
+def ranking_auc(expert_logits: Tensor, agent_logits: Tensor) -> Tensor:
+    """The share of (expert, agent) pairs in which the expert frame scores higher, ties counting 1/2: the area
+    under the ROC curve. 1/2 means D cannot tell the sets apart by ranking, whatever side of 0 it puts them on
+    (balanced accuracy is exactly 1/2 for any D that scores both sets on one side)."""
+    with torch.no_grad():
+        difference = expert_logits.flatten()[:, None] - agent_logits.flatten()[None, :]
+        return (difference > 0).float().mean() + 0.5 * (difference == 0).float().mean()
+
+
+AUC_MARGIN = 0.1  # the auc rule: on while |AUC - 1/2| > this, about 2 standard errors at 64 x 64 pairs
 
 
 def trail_discriminator_loss(
@@ -173,14 +183,17 @@ def constraint_violated(
     constraint_expert_logits: Tensor, constraint_agent_logits: Tensor, rule: ConstraintRule = "accuracy"
 ) -> Tensor:
     """1.0 when the constraint is violated, else 0.0 (no gradient): ``accuracy``, the paper's rule, when the
-    sets' balanced accuracy is >= 1/2; ``score_gap`` when the expert set's mean D(s) is >= the agent set's."""
+    sets' balanced accuracy is >= 1/2; ``score_gap`` when the expert set's mean D(s) is >= the agent set's;
+    ``auc`` when D ranks one set above the other, |ranking_auc - 1/2| > AUC_MARGIN, whichever way."""
     with torch.no_grad():
         if rule == "accuracy":
             return (discriminator_accuracy(constraint_expert_logits, constraint_agent_logits) >= 0.5).float()
         if rule == "score_gap":
             expert, agent = torch.sigmoid(constraint_expert_logits), torch.sigmoid(constraint_agent_logits)
             return (expert.mean() >= agent.mean()).float()
-    raise ValueError(f"constraint_rule {rule!r}: expected 'accuracy' or 'score_gap'")
+        if rule == "auc":
+            return ((ranking_auc(constraint_expert_logits, constraint_agent_logits) - 0.5).abs() > AUC_MARGIN).float()
+    raise ValueError(f"constraint_rule {rule!r}: expected 'accuracy', 'score_gap' or 'auc'")
 
 
 def trail_constraint_term(
@@ -195,7 +208,10 @@ def trail_constraint_term(
     - ``reversed``: -gail(ce, ca), the paper's reversed cross-entropy (no lower bound);
     - ``flipped_labels``: gail(ca, ce), the cross-entropy with the sets' labels swapped (bounded below);
     - ``symmetric``: the cross-entropy of both sets to the target 1/2, less its minimum log 2 (zero when D
-      scores every constraining frame 1/2, "unable to distinguish" them).
+      scores every constraining frame 1/2, "unable to distinguish" them);
+    - ``pairwise``: the mean over (expert, agent) pairs of 2 log cosh((ce_i - ca_j) / 2), weighted by the two
+      sets' mean weight: zero when the sets score alike, its gradient tanh((ce_i - ca_j) / 2) within [-1, 1]
+      however far apart they are. It pulls the sets together and pushes neither away.
     """
     ce, ca, (we, wa) = constraint_expert_logits, constraint_agent_logits, weights
     violated = constraint_violated(ce, ca, rule)
@@ -205,9 +221,18 @@ def trail_constraint_term(
         term = we * F.softplus(ce).mean() + wa * F.softplus(-ca).mean()
     elif constraint_loss == "symmetric":
         term = we * _half_target(ce) + wa * _half_target(ca)
+    elif constraint_loss == "pairwise":
+        term = 0.5 * (we + wa) * pairwise_log_cosh(ce, ca)
     else:
-        raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed', 'flipped_labels' or 'symmetric'")
+        raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed', 'flipped_labels', 'symmetric' or "
+                         "'pairwise'")  # fmt: skip
     return violated * term
+
+
+def pairwise_log_cosh(expert_logits: Tensor, agent_logits: Tensor) -> Tensor:
+    """mean_ij 2 log cosh((e_i - a_j) / 2), computed stably as |d| + 2 log(1 + exp(-|d|)) - 2 log 2."""
+    d = (expert_logits.flatten()[:, None] - agent_logits.flatten()[None, :]).abs()
+    return (d + 2.0 * torch.log1p(torch.exp(-d)) - 2.0 * math.log(2.0)).mean()
 
 
 def _half_target(logits: Tensor) -> Tensor:
@@ -231,6 +256,7 @@ def constraint_metrics(
             "constraint_expert_logit": expert,
             "constraint_agent_logit": agent,
             "constraint_logit_gap": expert - agent,
+            "constraint_auc": ranking_auc(constraint_expert_logits, constraint_agent_logits),
             **_discriminator_metrics("constraint_", constraint_expert_logits, constraint_agent_logits, accuracy),
         }
 

@@ -283,6 +283,7 @@ class Discriminator(nn.Module):
         logit_bound: float | None = None,
         spectral_norm: bool = False,
         feature_keys: Sequence[str] | None = None,
+        additive: bool = False,
     ) -> None:
         super().__init__()
         has_cameras = bool(camera_keys(observation_space))
@@ -290,7 +291,14 @@ class Discriminator(nn.Module):
         self.encoder = ObservationEncoder(
             observation_space, channels, image_size, use_proprio or not has_cameras, feature_keys
         )
-        self.head = mlp(self.encoder.output_dim, hidden_sizes, 1)
+        self.key_dims: list[int] = []  # additive: each feature key's width in the encoder's output
+        if additive:
+            if self.encoder.camera_keys:
+                raise ValueError("an additive discriminator sums one MLP per feature key: it takes no camera")
+            self.key_dims = [math.prod(observation_space[key].shape) for key in self.encoder.proprio_keys]
+            self.heads = nn.ModuleList(mlp(dim, hidden_sizes, 1) for dim in self.key_dims)
+        else:
+            self.head = mlp(self.encoder.output_dim, hidden_sizes, 1)
         self.logit_bound = logit_bound
         if spectral_norm:
             for module in self.modules():
@@ -301,9 +309,18 @@ class Discriminator(nn.Module):
         """Preprocessed (resized, float) camera images, the input that augmentation works on."""
         return self.encoder.cameras(observation)
 
-    def forward(self, observation: Mapping[str, Tensor], cameras: Mapping[str, Tensor] | None = None) -> Tensor:
-        """Logits [B]; with ``logit_bound`` b they are softly bounded as b * tanh(logit / b)."""
-        logits = self.head(self.encoder(observation, cameras)).squeeze(-1)
+    def forward(self, observation: Mapping[str, Tensor], cameras: Mapping[str, Tensor] | None = None,
+                feature_noise: Tensor | None = None) -> Tensor:  # fmt: skip
+        """Logits [B]; with ``logit_bound`` b they are softly bounded as b * tanh(logit / b). ``feature_noise``
+        [B, feature_dim] is added to the standardised features (D's training-time augmentation of them)."""
+        encoded = self.encoder(observation, cameras)
+        if feature_noise is not None:
+            encoded = encoded + F.pad(feature_noise, (encoded.shape[1] - feature_noise.shape[1], 0))
+        if self.key_dims:
+            parts = encoded.split(self.key_dims, dim=1)
+            logits = torch.stack([head(part) for head, part in zip(self.heads, parts, strict=True)]).sum(0).squeeze(-1)
+        else:
+            logits = self.head(encoded).squeeze(-1)
         if self.logit_bound is not None:
             logits = self.logit_bound * torch.tanh(logits / self.logit_bound)
         return logits
@@ -325,7 +342,7 @@ def discriminator_from_config(config: Config, observation_space: gym.spaces.Dict
     d = config.discriminator
     return Discriminator(
         observation_space, d.encoder_channels, d.hidden_sizes, d.input_size, d.use_proprio, d.logit_bound,
-        d.spectral_norm, d.feature_keys,
+        d.spectral_norm, d.feature_keys, d.additive,
     )  # fmt: skip
 
 

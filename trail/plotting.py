@@ -57,8 +57,8 @@ def method_label(config: Config) -> str:
     if not uses_discriminator(config):
         return method  # actor early stopping needs D(s): these methods always run full episodes
     parts = [method]
-    if method == "trail" and config.replay.constraint_source == "random":
-        parts.append("random")
+    if method == "trail" and config.replay.constraint_source != "early":
+        parts.append(config.replay.constraint_source)  # trail_random, trail_branches
     usual = "adaptive" if method == "trail" else "none"  # what configs/trail.yaml and configs/gail.yaml set
     stopping = config.actor.early_stopping
     if stopping != usual:

@@ -59,6 +59,7 @@ LEARNER_SCALARS = {
     "constraint_expert_logit": "discriminator/constraint/logit_expert_set",
     "constraint_agent_logit": "discriminator/constraint/logit_agent_set",
     "constraint_grad_norm": "discriminator/constraint/grad_norm",
+    "constraint_auc": "discriminator/constraint/auc",
     "reward_mean": "reward/mean",
     "reward_max": "reward/max",
     "reward_step_max": "reward/step_max",
@@ -75,6 +76,10 @@ EVALUATOR_SCALARS = {
     "d_late_demos": f"{SCORES}/late_demos",
     "d_late_demos_agent_body": f"{SCORES}/late_demos_agent_body",
     "reliance_ratio": "discriminator/reliance_ratio",
+    "holdout_reliance_ratio": "discriminator/reliance_ratio/holdout",
+    "late_demos_colour_effect": "discriminator/colour_effect/late_demos",
+    "holdout_late_demos_colour_effect": "discriminator/colour_effect/late_holdout_demos",
+    "constraint_colour_effect": "discriminator/colour_effect/constraining_frames",
     "eval_return": "eval/return",
     "eval_success": "eval/success",
 }

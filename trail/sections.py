@@ -10,6 +10,10 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+# The TRAIL constraint's terms and rules (trail.losses.trail_constraint_term, constraint_violated): named once.
+ConstraintLoss = Literal["reversed", "flipped_labels", "symmetric", "pairwise"]
+ConstraintRule = Literal["accuracy", "score_gap", "auc"]
+
 
 class Section(BaseModel):
     # No inf or nan anywhere: a learning rate of .inf validates otherwise and kills the learner at step 1.
@@ -106,10 +110,12 @@ class DiscriminatorConfig(Section):
     # (benchmarks/constraint_sweep.py, results/constraint-sweep/, docs/learner.md): the paper's reversed
     # cross-entropy and accuracy rule, with the logit penalty as its stabiliser. The paper's literal form is the
     # same with logit_penalty: 0 (its logits run off: 3,249 on the mechanism benchmark's pixels, vetoed).
-    constraint_loss: Literal["reversed", "flipped_labels", "symmetric"] = "reversed"
+    # pairwise: issue 40's threshold-free term, 2 log cosh of each (expert, agent) pair's logit difference / 2.
+    constraint_loss: ConstraintLoss = "reversed"
     # When the constraint counts as violated (its term on): the paper's balanced accuracy >= 1/2 on the
-    # constraining sets; or the score gap, mean D(expert set) >= mean D(agent set).
-    constraint_rule: Literal["accuracy", "score_gap"] = "accuracy"
+    # constraining sets; the score gap, mean D(expert set) >= mean D(agent set); or auc, D ranks one set above
+    # the other (|AUC - 1/2| > 0.1).
+    constraint_rule: ConstraintRule = "accuracy"
     # How the loss weighs its sets: each set's mean alike, or Eq. 3's sums over N expert-agent pairs per G
     # (trail.losses.set_weights; the same as mean when the constraining sets are as large as the expert rows).
     set_reduction: Literal["mean", "sum"] = "mean"
@@ -122,6 +128,13 @@ class DiscriminatorConfig(Section):
     gradient_penalty: float = Field(default=0.0, ge=0.0)
     spectral_norm: bool = False
     augment: AugmentConfig = Field(default_factory=AugmentConfig)
+    # Std of Gaussian noise added to D's standardised feature inputs while D trains (0 = off): the features'
+    # counterpart of the pixel augmentation's noise (issue 40's candidate C4 registers 0.16, that noise's std
+    # 0.02 over the mean per-pixel std of the diagnostic's camera frames, benchmarks/feature_noise_scale.py).
+    feature_noise: float = Field(default=0.0, ge=0.0)
+    # D as a sum of one MLP (hidden_sizes) per feature key instead of one MLP on them all: it cannot make one
+    # feature's effect depend on another's (the colour's on the arm's position). Features-only D.
+    additive: bool = False
 
 
 class LearnerConfig(Section):
@@ -207,12 +220,18 @@ class ReplayConfig(Section):
     demo_variant: dict[str, Any] = Field(default_factory=dict)
     # Random-policy episodes recorded into each random table (constraint_source: random).
     random_episodes: int = Field(default=10, gt=0)
+    # constraint_source: branches (issue 40's C2): `branches` random-action branches of `branch_length` steps
+    # into each random table, each from a demonstration state at a uniformly drawn time, the same state and
+    # actions in both settings, so the sets cover the task region (where the agent's reward is decided).
+    branches: int = Field(default=50, gt=0)
+    branch_length: int = Field(default=10, gt=0)
     n_step: int = Field(default=1, gt=0)
-    # Constraining sets: the first K frames of every episode, or frames of a random policy. Unset (or null) in
+    # Constraining sets: the first K frames of every episode, frames of a random policy, or random branches from
+    # demonstration states (both in the random tables). Unset (or null) in
     # a config: 5% of env.episode_length (early_frames_for), the paper's proportion (K = 10 of 200; its
     # Figure 16 finds 1 to 20 of 200 work), so 50-step episodes get K = 2.
     constraint_frames: int = Field(default=10, ge=1, le=1000)
-    constraint_source: Literal["early", "random"] = "early"
+    constraint_source: Literal["early", "random", "branches"] = "early"
     # Size of each constraining set drawn per learner batch (0: none, for methods without TRAIL sets).
     constraint_batch_size: int = Field(default=64, ge=0)
     # The agent rows D trains on: as many again as the batch's, drawn uniformly from the agent table (one more

@@ -16,8 +16,10 @@ import torch
 from trail.actors.actor import ActingNetworks
 from trail.actors.evaluator import (
     Evaluator,
+    colour_effect,
     demo_frames,
     evaluator_process,
+    late_demo_figures,
     mean_score,
     run_episode,
     score_frames,
@@ -31,6 +33,7 @@ from trail.rundir import RunDir, demo_variant
 from trail.sections import RerunConfig
 from trail.tasks import demos
 from trail.tasks.factory import env_from_config
+from trail.tasks.replays import LateFrames
 
 LENGTH = 20
 ROW_KEYS = {"time", "role", "learner_step", "param_version", "eval_episodes", "eval_return", "eval_success",
@@ -123,6 +126,26 @@ def test_mean_score_scores_an_evenly_spaced_subsample(episodes):
     assert len(limited["task_state"]) == 5 and mean_score(networks, {}, 10) is None
     config, env, learner = setup("d4pgfd")
     assert mean_score(acting(config, env, learner), frames, 10) is None
+    env.close()
+
+
+def test_the_colour_effect_is_the_mean_logit_as_recorded_minus_on_the_twins(episodes):
+    config, env, learner = setup("gail")
+    networks = acting(config, env, learner)
+    recorded, twins = demo_frames(episodes[:1]), demo_frames(episodes[1:2])  # any two frame sets of one length
+    pairs = LateFrames(recorded, twins, 1)
+    with torch.no_grad():  # D on each set in one pass, apart from the evaluator's batched scoring
+        logits = [networks.discriminator({k: torch.as_tensor(v) for k, v in f.items()}).float().numpy()
+                  for f in (recorded, twins)]  # fmt: skip
+    expected = float(np.mean(logits[0] - logits[1]))
+    figures = late_demo_figures(networks, pairs, "holdout_")
+    assert figures["holdout_late_demos_colour_effect"] == pytest.approx(expected, rel=1e-5)
+    assert figures["holdout_late_demos_logit"] - figures["holdout_late_demos_agent_body_logit"] == pytest.approx(
+        expected, rel=1e-4, abs=1e-6)  # fmt: skip
+    assert set(figures) == {f"holdout_{k}" for k in ("d_late_demos", "d_late_demos_agent_body", "late_demos_logit",
+                            "late_demos_agent_body_logit", "late_demos_colour_effect", "reliance_ratio")}  # fmt: skip
+    assert colour_effect(networks, pairs) == {"constraint_colour_effect": pytest.approx(expected, rel=1e-5)}
+    assert colour_effect(networks, None) == {} and late_demo_figures(networks, None) == {}
     env.close()
 
 

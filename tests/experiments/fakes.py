@@ -16,9 +16,11 @@ T0 = 1_700_000_000.0
 
 
 def write_run(path: Path, config_name: str, successes: list[float], gap: float, stops: list[int], demos: str,
-              overrides: list[str] | tuple[str, ...] = ()) -> None:  # fmt: skip
+              overrides: list[str] | tuple[str, ...] = (), colour: float | None = None) -> None:  # fmt: skip
     """Learner rows every 10 steps, an evaluation every 20 (D on holdout demos `gap` below train), and one
-    actor that restarts halfway (its counters go back to 0) and reports AES stop steps."""
+    actor that restarts halfway (its counters go back to 0) and reports AES stop steps. With `colour`, the
+    evaluations also carry issue 40's colour effects (`colour` on late training demos, twice it held out, a
+    tenth of it on constraining frames) and the learner rows an AUC of 0.75."""
     run = RunDir(path)
     run.prepare()
     run.write_config(load_config(CONFIGS / config_name, overrides))
@@ -30,11 +32,14 @@ def write_run(path: Path, config_name: str, successes: list[float], gap: float, 
             writer.write({"time": T0 + step, "role": "learner", "learner_step": step, "actor_steps": 50 * step,
                           "accuracy": 0.9, "constraint_accuracy": 0.5, "constraint_active_share": 1.0,
                           "constraint_logit_gap": 0.01, "constraint_expert_logit": -9.99,
-                          "constraint_agent_logit": -10.0, "constraint_grad_norm": 0.005})  # fmt: skip
+                          "constraint_agent_logit": -10.0, "constraint_grad_norm": 0.005,
+                          **({} if colour is None else {"constraint_auc": 0.75})})  # fmt: skip
         for i, success in enumerate(successes):
             writer.write({"time": T0 + 20 * i + 1, "role": "evaluator", "learner_step": 20 * i,
                           "eval_success": success, "eval_return": 50 * success, "d_train_demos": 0.8,
-                          "d_holdout_demos": 0.8 - gap})  # fmt: skip
+                          "d_holdout_demos": 0.8 - gap, **({} if colour is None else {
+                              "late_demos_colour_effect": colour, "holdout_late_demos_colour_effect": 2 * colour,
+                              "constraint_colour_effect": colour / 10})})  # fmt: skip
         half = len(stops) // 2
         writer.write({"time": T0, "role": "actor", "actor_id": 0, "actor_steps": 100, "episodes": 4,
                       "early_stops": half, "stop_steps": stops[:half]})  # fmt: skip

@@ -38,7 +38,7 @@ def _write_runs(spec, out: Path, demos: str) -> None:
     for run in spec.runs(out):
         final = 0.9 if run.method.name == "trail" else 0.1 * (run.seed + 1)
         write_run(run.path, f"{run.method.name}.yaml", [0.0, 0.5, final, final], 0.1, [11, 12, 30], demos,
-                  spec.run_overrides(run))  # fmt: skip
+                  spec.run_overrides(run), colour=2.0 if run.method.name == "trail" else None)  # fmt: skip
 
 
 def _tables(report: str) -> list[str]:
@@ -59,6 +59,8 @@ def test_a_report_rebuilt_from_the_archive_alone_equals_the_one_from_the_runs(tm
     # A clone with the archive and nothing else: the same tables and figures.
     from_archive = write_report(spec, archive.root, archive).read_text()
     assert _tables(from_archive) == _tables(from_runs) and len(_tables(from_runs)) > 10
+    assert "| jaco/reach | trail | 0 | 2.000 | 4.000 | 0.200 | 0.750 |" in from_archive  # issue 40's figures kept
+    assert record["holdout_reliance"] is None  # one body for demos and agent: nothing to compare
     assert (archive.root / "curves-jaco-reach.png").is_file()
     figures = json.loads((archive.root / "report.json").read_text())
     seeds = figures["tasks"]["jaco/reach"]["gail_aes"]["seeds"]

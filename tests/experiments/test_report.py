@@ -80,6 +80,25 @@ def test_the_report_tables_mean_and_std_over_seeds_with_figures(tmp_path, demos)
             assert image.size[0] >= 900
 
 
+def test_runs_that_measured_the_colour_effect_get_its_table_and_figures_and_older_runs_do_not(tmp_path, demos):
+    spec = build_spec({"tasks": "jaco/reach", "methods": "trail,gail_aes", "seeds": 1, "budget": "1h"}, config_dirs())
+    for run in spec.runs(tmp_path):  # only trail's run measured the issue-40 figures
+        colour = 4.0 if run.method.name == "trail" else None
+        write_run(run.path, f"{run.method.name}.yaml", [0.0, 0.5, 0.5], 0.1, stops=[12], demos=demos, colour=colour)
+    report = write_report(spec, tmp_path).read_text()
+    assert "## Where the colour effect sits" in report
+    assert "| jaco/reach | trail | 0 | 4.000 | 8.000 | 0.400 | 0.750 | – / – |" in report
+    assert "| jaco/reach | gail_aes | 0 | 4" not in report
+    seeds = json.loads((tmp_path / "report.json").read_text())["tasks"]["jaco/reach"]
+    trail, gail = seeds["trail"]["seeds"][0], seeds["gail_aes"]["seeds"][0]
+    assert (trail["late_demos_colour_effect"], trail["holdout_late_demos_colour_effect"]) == (4.0, 8.0)
+    assert trail["constraint_colour_effect"] == pytest.approx(0.4) and trail["constraint_auc"] == 0.75
+    assert not {"late_demos_colour_effect", "constraint_auc", "holdout_reliance_ratio"} & set(gail)
+    for run in spec.runs(tmp_path):  # an archive of older runs: no such section at all
+        write_run(run.path, f"{run.method.name}.yaml", [0.0, 0.5, 0.5], 0.1, stops=[12], demos=demos)
+    assert "## Where the colour effect sits" not in write_report(spec, tmp_path).read_text()
+
+
 def test_a_report_of_runs_that_have_not_started_says_so(tmp_path):
     spec = build_spec({"tasks": "jaco/lift", "methods": "trail", "seeds": 3, "budget": "1h"}, config_dirs())
     report = write_report(spec, tmp_path).read_text()
@@ -126,6 +145,10 @@ def test_appearance_reliance_replays_demos_in_the_agent_body(tmp_path, uses_bit,
     reliance = appearance_reliance(run.path)
     assert reliance is not None and reliance.episodes == 2
     assert reliance.recorded - reliance.agent_body == pytest.approx(expected_gap, abs=0.08)
+    assert appearance_reliance(run.path, split="holdout") is None  # this run holds no held-out demonstrations
+    run.write_state({"demos": {"train": paths.train, "holdout": paths.train}})  # as if they were held out
+    held_out = appearance_reliance(run.path, split="holdout")
+    assert held_out is not None and held_out.recorded - held_out.agent_body == pytest.approx(expected_gap, abs=0.08)
     # A demo variant that names the agent's own appearance leaves nothing to compare.
     run.write_config(config.model_copy(update={"replay": config.replay.model_copy(
         update={"demo_variant": {"appearance": "agent"}})}))  # fmt: skip

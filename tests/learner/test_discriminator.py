@@ -88,3 +88,23 @@ def test_the_logit_penalty_weighs_a_batch_row_the_same_in_gail_and_trail():
     # Per row 1 / (the batch's 64 rows) in both: GAIL's penalty is the batch's part, TRAIL's adds its sets' rows.
     assert reported["gail"] == pytest.approx(batch_part, rel=1e-5)
     assert reported["trail"] == pytest.approx(batch_part + sets_part, rel=1e-5)
+
+
+def test_feature_noise_augments_ds_training_rows_reproducibly_and_zero_leaves_the_step_as_it_was():
+    sets = [{"features": torch.randn(16, 4, generator=torch.Generator().manual_seed(2)) + s} for s in (1.0, -1.0)]
+    torch.manual_seed(0)
+    start, plain = _features_discriminator()
+    _, noisy = _features_discriminator(feature_noise=0.16)
+    losses = {}
+    for name, config, seed in (("plain", plain, 5), ("noisy", noisy, 5), ("noisy again", noisy, 5),
+                               ("noisy, other draw", noisy, 6)):  # fmt: skip
+        d = copy.deepcopy(start)
+        step = discriminator_step(d, torch.optim.SGD(d.parameters(), lr=0.1), config, sets,
+                                  torch.Generator().manual_seed(seed))  # fmt: skip
+        losses[name] = float(step["discriminator_loss"])
+    with torch.no_grad():
+        expected = float(torch.nn.functional.softplus(-start(sets[0])).mean()
+                         + torch.nn.functional.softplus(start(sets[1])).mean())  # fmt: skip
+    assert losses["plain"] == pytest.approx(expected, rel=1e-5)  # GAIL's loss on the rows as they are
+    assert losses["noisy"] != losses["plain"] and losses["noisy"] == losses["noisy again"]
+    assert losses["noisy, other draw"] != losses["noisy"]

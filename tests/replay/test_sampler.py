@@ -158,6 +158,30 @@ def test_uniform_discriminator_rows_forget_overwritten_slots_and_survive_a_check
         assert sorted(set(codes(replay.sample(400).batch.discriminator_agent))) == list(range(2000, 2011))
 
 
+def test_early_constraining_frames_stay_out_of_ds_ordinary_rows_expert_and_agent():
+    # TRAIL-early: the first K frames of every episode are scored by the constraint term alone (paper section 4).
+    settings = {"demo_fraction": 0.25, "constraint_batch_size": 8, "constraint_frames": 3, "constraint_source": "early"}
+    with make_replay(4, demos=((20, 7), (9, 8)), **settings) as replay:
+        batch = replay.sample(4000).batch
+        agent, expert = codes(batch.discriminator_agent), codes(batch.discriminator_expert)
+        assert len(agent) == 3000 and len(expert) == 1000 and set(expert // 1000) == {7, 8}
+        assert (agent % 1000).min() == 3 and (expert % 1000).min() == 3  # never a step below K ...
+        # ... and every other stored frame, uniformly: 32 agent frames less 3 x 3, 21 + 10 demo frames less 2 x 3.
+        assert len(np.unique(agent)) == 32 - 9 and len(np.unique(expert)) == 31 - 6
+        assert np.all(codes(batch.constraint_expert) % 1000 < 3) and np.all(codes(batch.constraint_agent) % 1000 < 3)
+        # The RL rows are the batch's own, early frames included.
+        assert (codes(batch.observation) % 1000).min() == 0
+        # A batch without constraining sets (not TRAIL) keeps D's rows as before: every frame, the batch's demos.
+        plain = replay.sample(4000, 0).batch
+        assert plain.discriminator_expert is None and (codes(plain.discriminator_agent) % 1000).min() == 0
+        state = replay.sampler.agent.state()  # the tree is rebuilt from a checkpoint's positions
+        replay.sampler.agent.ordinary.load_state(np.zeros(200))
+        replay.sampler.agent.load_state(state)
+        assert (codes(replay.sample(400).batch.discriminator_agent) % 1000).min() == 3
+    with make_replay(4, demos=((20, 7),), **{**settings, "constraint_source": "random"}) as replay:
+        assert replay.sampler.agent.ordinary is None and replay.sampler.demos.ordinary is None
+
+
 def test_priority_updates_for_overwritten_slots_are_ignored():
     with make_replay(None, episodes=((10, 1),), capacity=15) as replay:
         sampled = replay.sample(8)

@@ -68,7 +68,7 @@ class Supervisor(abc.ABC):
 
     def _task_spaces(self) -> tuple[tuple[Any, Any], int]:
         """The task's observation and action spaces, and the random-policy tables' capacity (0: none)."""
-        from trail.learner.process import uses_random_tables
+        from trail.learner.process import random_table_frames
         from trail.tasks.factory import env_from_config
 
         cfg = self.config
@@ -78,7 +78,7 @@ class Supervisor(abc.ABC):
         env = env_from_config(cfg.env, seed=cfg.launch.seed)
         spaces = (env.observation_space, env.action_space)
         env.close()
-        random = cfg.replay.random_episodes * (cfg.env.episode_length + 1) if uses_random_tables(cfg) else 0
+        random = random_table_frames(cfg)
         return spaces, random
 
     def _failure(self, name: str, how: str) -> str:

@@ -21,10 +21,11 @@ from trail.metrics import read_metrics
 # What a summary keeps of each evaluator row, and of the learner rows it samples (the curves of a report).
 EVALUATION_KEYS = ("learner_step", "eval_success", "eval_return", "d_train_demos", "d_holdout_demos", "d_agent",
                    "d_late_demos", "d_late_demos_agent_body", "late_demos_logit", "late_demos_agent_body_logit",
-                   "reliance_ratio")  # fmt: skip
+                   "reliance_ratio", "late_demos_colour_effect", "holdout_reliance_ratio",
+                   "holdout_late_demos_colour_effect", "constraint_colour_effect")  # fmt: skip
 LEARNER_KEYS = ("learner_step", "actor_steps", "accuracy", "constraint_active_share", "constraint_expert_logit",
                 "constraint_agent_logit", "constraint_logit_gap", "logit_abs_max", "reward_mean", "reward_max",
-                "reward_step_max", "critic_target_clipped")  # fmt: skip
+                "reward_step_max", "critic_target_clipped", "constraint_auc")  # fmt: skip
 LEARNER_POINTS = 120  # learner rows a summary keeps, evenly spaced
 CONSTRAINT_STATE = ("constraint_active_share", "constraint_logit_gap", "constraint_expert_logit",
                     "constraint_agent_logit", "constraint_grad_norm")  # fmt: skip
@@ -214,11 +215,12 @@ class Reliance:
     episodes: int
 
 
-def appearance_reliance(path: str | Path, episodes: int = 10) -> Reliance | None:
+def appearance_reliance(path: str | Path, episodes: int = 10, split: str = "train") -> Reliance | None:
     """How much a run's last discriminator rests on the demonstrations' appearance: each demo is replayed
     (same reset seed, same actions, so the same physics) in the agent's env, whose body looks different,
-    and the second halves of both versions are scored. None when demos and agent share one appearance or
-    nothing is saved yet.
+    and the second halves of both versions are scored. `split`: the training demonstrations or the held-out
+    ones ("holdout"; an arm whose constraining sets hold demonstration states is judged on those). None when
+    demos and agent share one appearance, there is no such split or nothing is saved yet.
 
     A task-relevant D scores both alike; one that learned "dark arm" scores the replay like an agent.
     """
@@ -235,8 +237,11 @@ def appearance_reliance(path: str | Path, episodes: int = 10) -> Reliance | None
     run = RunDir(path)
     try:
         config = run.read_config()
-        demos = run.demo_paths().train
+        paths = run.demo_paths()
     except (RunDirError, ValueError):
+        return None
+    demos = paths.holdout if split == "holdout" else paths.train
+    if demos is None:
         return None
     checkpoint = latest_checkpoint(run.checkpoints)
     if not uses_discriminator(config) or not demos_look_different(config) or checkpoint is None:

@@ -56,6 +56,7 @@ class RunRecord:
     wall_seconds: float
     commit: str | None  # the code that ran it, when it ran from a git checkout
     archived: str  # when, and on what machine
+    holdout_reliance: Reliance | None = None  # the same on held-out demonstrations (records since issue 40)
 
     def to_json(self) -> dict[str, Any]:
         data = dataclasses.asdict(self)
@@ -72,7 +73,7 @@ def record_from_json(data: dict[str, Any], path: Path) -> RunRecord:
     summary |= {"path": path, "evaluations": tuple(summary["evaluations"]),
                 "learner_curve": tuple(summary["learner_curve"]),
                 "stop_step_counts": {int(k): int(v) for k, v in summary["stop_step_counts"].items()}}  # fmt: skip
-    reliance, progress = data.get("reliance"), data.get("progress")
+    reliance, progress, holdout = data.get("reliance"), data.get("progress"), data.get("holdout_reliance")
     if progress is not None:
         progress = ExpertProgress(progress["episodes"], {int(k): v for k, v in progress["approach_at"].items()},
                                   progress["first_success_step"])  # fmt: skip
@@ -80,7 +81,7 @@ def record_from_json(data: dict[str, Any], path: Path) -> RunRecord:
         task=data["task"], method=data["method"], seed=int(data["seed"]), config_digest=data["config_digest"],
         summary=RunSummary(**summary), reliance=None if reliance is None else Reliance(**reliance),
         progress=progress, end=data["end"], wall_seconds=float(data["wall_seconds"]), commit=data.get("commit"),
-        archived=data["archived"],
+        archived=data["archived"], holdout_reliance=None if holdout is None else Reliance(**holdout),
     )  # fmt: skip
 
 
@@ -127,6 +128,7 @@ def record_run(run: RunSpec, summary: RunSummary) -> RunRecord:
         wall_seconds=float(state.get("wall_seconds", 0.0)), commit=_commit(),
         archived=f"{time.strftime('%Y-%m-%d %H:%M %Z')} on {platform.node() or 'this machine'} "
         f"({os.cpu_count()} CPU cores)",
+        holdout_reliance=appearance_reliance(run.path, split="holdout"),
     )  # fmt: skip
 
 

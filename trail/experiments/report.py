@@ -176,6 +176,29 @@ def _reliance_table(records: Records) -> list[str]:
     return lines if len(lines) > 2 else []
 
 
+def _last(values: list[float], count: int = 3) -> float | None:
+    return float(np.mean(values[-count:])) if values else None
+
+
+def _colour_table(records: Records) -> list[str]:
+    """Where D's colour effect sits (issue 40): on late demo frames, training and held-out, where the agent's
+    reward is decided, and on TRAIL's constraining frames; the constraining sets' ranking AUC; the held-out
+    reliance at the last checkpoint. Only runs that measured them (evaluators since issue 40)."""
+    lines = ["| task | method | seed | colour effect, late training demos | late held-out demos | constraining "
+             "frames | constraining-set AUC | reliance ratio, training / held-out demos |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    keys = ("late_demos_colour_effect", "holdout_late_demos_colour_effect", "constraint_colour_effect",
+            "constraint_auc")  # fmt: skip
+    for run, record in records.items():
+        found = _instruments(record)
+        if not set(keys) & set(found):
+            continue
+        cells = " | ".join(_value(found.get(key)) for key in keys)
+        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {cells} "
+                     f"| {_value(_ratio(record))} / {_value(found.get('holdout_reliance_ratio'))} |")  # fmt: skip
+    return lines if len(lines) > 2 else []
+
+
 def _aes_table(records: Records) -> list[str]:
     lines = ["| task | method | seed | actor episodes | ended by AES | stop step: 25% / median / 75% | min–max |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -280,8 +303,11 @@ def _method_traits(spec: ExperimentSpec, method: MethodSpec) -> tuple[str, str]:
     if d.logit_penalty > 0:
         bound += f", logit penalty {d.logit_penalty:g}"
     if config.learner.method == "trail":
-        early = replay.constraint_source == "early"
-        sets = f"first K = {replay.constraint_frames} frames" if early else "random-policy sets"
+        sets = {
+            "early": f"first K = {replay.constraint_frames} frames",
+            "random": "random-policy sets",
+            "branches": f"{replay.branch_length}-step random branches from demo states",
+        }[replay.constraint_source]
         what = f"TRAIL, {d.constraint_loss} constraint on {d.constraint_rule.replace('_', ' ')}, {bound}, {sets}"
     elif uses_discriminator(config):
         what = f"GAIL, {bound}"
@@ -324,9 +350,29 @@ def report_figures(spec: ExperimentSpec, records: Records) -> dict[str, Any]:
                               "learner_step": s.learner_step, "complete": s.complete,
                               "config_digest": record.config_digest, "reward": s.reward,
                               "constraint": {key: getattr(s, key) for key in CONSTRAINT_STATE},
-                              "stop_step_quartiles": stop_step_quantiles(s.stop_steps)})  # fmt: skip
+                              "stop_step_quartiles": stop_step_quantiles(s.stop_steps),
+                              **_instruments(record)})  # fmt: skip
             tasks.setdefault(task, {})[method.name] = {"seeds": seeds}
     return {"tasks": tasks}
+
+
+def _instruments(record: RunRecord) -> dict[str, Any]:
+    """report.json's issue-40 figures of a run that measured them (none for older records, whose reports stay
+    as they were): the held-out reliance at the last checkpoint, and over the last 3 evaluations the colour
+    effect on late training and held-out demo frames and on constraining frames, and the constraining sets' AUC
+    over the last 20% of learner rows."""
+    s, found = record.summary, {}
+    if record.holdout_reliance is not None:
+        held = record.holdout_reliance
+        found["holdout_reliance_ratio"] = held.agent_body / max(held.recorded, 1e-12)
+    for key in ("late_demos_colour_effect", "holdout_late_demos_colour_effect", "constraint_colour_effect"):
+        values = [e[key] for e in s.evaluations if e.get(key) is not None]
+        if values:
+            found[key] = _last(values)
+    aucs = [row["constraint_auc"] for row in s.learner_curve if row.get("constraint_auc") is not None]
+    if aucs:
+        found["constraint_auc"] = float(np.mean(aucs[-max(1, len(aucs) // 5) :]))
+    return found
 
 
 def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None) -> Path:
@@ -371,6 +417,13 @@ def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None
          "near 0 and almost no gradient. A constraint that binds is active on part of the steps and moves D. The "
          "last column is D's mean logit on late demo frames over the last 3 evaluations.",
          _constraint_table(records)),
+        ("## Where the colour effect sits",
+         "The colour effect is D's mean logit on frames as recorded minus on the same frames in the agent's body "
+         "(the same states, other looks), over the last 3 evaluations: on late demo frames, training and held-out, "
+         "where the agent's reward is decided, and on the constraining frames, where TRAIL's constraint acts. The "
+         "AUC is the share of constraining-set pairs in which the expert-context frame scores higher (½: D cannot "
+         "rank them), over the last 20% of learner rows. An arm whose constraining sets hold demonstration states "
+         "is judged on the held-out reliance.", _colour_table(records)),
         ("## Does D use the appearance?",
          "Mean D(s) of the last checkpoint on the second half of up to 10 training demonstrations, as recorded and "
          "replayed (same seed, same actions, so the same physics) in the agent's env, whose body looks different. "
