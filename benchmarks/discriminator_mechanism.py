@@ -31,6 +31,7 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import pickle
 import sys
 import time
 from collections.abc import Callable
@@ -74,8 +75,14 @@ MODES: dict[str, dict[str, Any]] = {
     },
 }
 MODE_CONFIG: dict[str, dict[str, Any]] = {
-    "features": {"discriminator": {"feature_keys": ["prop_offsets", "body_appearance"]}},
-    "diagnostic": {"discriminator": {"feature_keys": ["prop_offsets", "body_appearance"]}},
+    "features": {
+        "env": {"observation": "features"},
+        "discriminator": {"feature_keys": ["prop_offsets", "body_appearance"]},
+    },
+    "diagnostic": {
+        "env": {"observation": "features"},
+        "discriminator": {"feature_keys": ["prop_offsets", "body_appearance"]},
+    },
     # Half the default batches (32 demo + 96 agent rows, constraining sets of 32) keep the grid in budget.
     "pixels": {
         "discriminator": {"input_size": 24, "encoder_channels": [8, 16, 16]},
@@ -136,7 +143,8 @@ def _profile(mode: str) -> tuple[int, int]:
 
 def environment(mode: str, appearance: str) -> gym.Env:
     size = {"image_size": 24} if mode == "pixels" else {}
-    return make(TASK, observation=mode, appearance=appearance, episode_length=EPISODE_LENGTH, **size)
+    observation = "pixels" if mode == "pixels" else "features"  # the diagnostic mode is on features
+    return make(TASK, observation=observation, appearance=appearance, episode_length=EPISODE_LENGTH, **size)
 
 
 def rollout(env: gym.Env, seed: int, policy: Callable[[dict], np.ndarray], keys: tuple[str, ...]) -> Episode:
@@ -457,14 +465,24 @@ def calibration(arms: dict[str, dict[str, Any]]) -> dict[str, Any] | None:
 
 
 def run(modes: list[str], arms: list[str], seeds: int, overrides: dict[str, Any], workers: int,
-        fixes: bool = False) -> dict[str, Any]:  # fmt: skip
+        fixes: bool = False, cache: Path | None = None) -> dict[str, Any]:  # fmt: skip
     for mode in modes:  # validate once, at the edge, before any episode is rolled out
         for arm in arms:
             arm_config(mode, arm, overrides)
     context = multiprocessing.get_context("fork")
     start = time.monotonic()
+    wanted = [(mode, seed, fixes) for mode in modes for seed in range(seeds)]
+    stored = {job: cache / f"{job[0]}-seed{job[1]}{'-fixes' if fixes else ''}.pkl" for job in wanted} if cache else {}
+    for (mode, seed, _), path in stored.items():  # episodes do not depend on D: every candidate reuses them
+        if path.is_file():
+            _DATA[mode, seed] = pickle.loads(path.read_bytes())
+    missing = [job for job in wanted if job[:2] not in _DATA]
     with context.Pool(workers) as pool:
-        _DATA.update(pool.map(_seed_job, [(mode, seed, fixes) for mode in modes for seed in range(seeds)]))
+        for (mode, seed), data in pool.map(_seed_job, missing):
+            _DATA[mode, seed] = data
+            if cache is not None:
+                cache.mkdir(parents=True, exist_ok=True)
+                stored[mode, seed, fixes].write_bytes(pickle.dumps(data))
     print(f"episodes rolled out in {time.monotonic() - start:.0f} s", flush=True)
     jobs = [(mode, arm, seed, overrides, fixes) for mode in modes for arm in arms for seed in range(seeds)]
     per_seed: dict[tuple[str, str], list[dict[str, Any]]] = {}
@@ -520,6 +538,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VALUE")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the figures here")
+    parser.add_argument("--cache", type=Path, metavar="DIR", help="keep the rolled-out episodes here and reuse them "
+                        "(they do not depend on D or the candidate)")  # fmt: skip
     parser.add_argument("--fixes", action="store_true", help="issue 40's fidelity fixes (paired random sets, early "
                         "frames out of D's ordinary rows); without: as the archived loop runs trained D")  # fmt: skip
     args = parser.parse_args(argv)
@@ -529,7 +549,7 @@ def main(argv: list[str] | None = None) -> None:
     load = os.getloadavg()[0]
     print(f"{TASK}, {EPISODE_LENGTH}-step episodes, alpha 0 -> {ALPHA_MAX}, noise {AGENT_NOISE}, {args.seeds} seeds,"
           f" {args.workers} workers, load average {load:.2f}, overrides {overrides or 'none'}", flush=True)  # fmt: skip
-    report = run(args.modes, args.arms, args.seeds, overrides, args.workers, args.fixes)
+    report = run(args.modes, args.arms, args.seeds, overrides, args.workers, args.fixes, args.cache)
     print_tables(report)
     print(f"\n{report['seconds']:.0f} s in all")
     if args.json is not None:

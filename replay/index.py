@@ -54,6 +54,7 @@ class TableIndex:
         self.early = SumTree(capacity)  # weight 1 on the first `early_frames` frames of every episode
         self.uniform = SumTree(capacity) if uniform else None
         self.ordinary = SumTree(capacity) if ordinary else None
+        self._ordinary_stale = False  # rebuilt at the next refresh after a load_state (once the frames are back)
         self.max_priority = 1.0
         self._size = 0  # ready slots, kept as a count: summing `ready` per batch costs more than the tree
         self._seen_counters: tuple[int, int] | None = None
@@ -75,6 +76,10 @@ class TableIndex:
 
     # ---- catching up with writers ---------------------------------------------------------------------------
     def refresh(self) -> None:
+        if self._ordinary_stale and self.ordinary is not None:
+            live = self.position >= 0
+            self.ordinary.load_state((live & (self.storage.arrays["step"] >= self.early_frames)).astype(np.float64))
+            self._ordinary_stale = False
         counters = self.storage.counters()
         if counters == self._seen_counters:  # nothing reserved or committed since the last refresh
             return
@@ -265,11 +270,11 @@ class TableIndex:
         self.commits_seen, self.alive_from = (int(x) for x in state["scalars"])
         self.priorities.load_state(state["priorities"])
         self.early.load_state(state["early"])
-        live = self.position >= 0
         if self.uniform is not None:  # every live frame: derived from `position`, so checkpoints need not hold it
-            self.uniform.load_state(live.astype(np.float64))
-        if self.ordinary is not None:  # likewise: the live frames past the early ones
-            self.ordinary.load_state((live & (self.storage.arrays["step"] >= self.early_frames)).astype(np.float64))
+            self.uniform.load_state((self.position >= 0).astype(np.float64))
+        # Likewise the live frames past the early ones, but their steps are in the frames, which a replay
+        # checkpoint restores after the sampler's state: rebuilt at the next refresh.
+        self._ordinary_stale = self.ordinary is not None
         self.max_priority = float(state["max_priority"])
         self._size, self._seen_counters = int(np.count_nonzero(self.ready)), None
         self._open = {int(e): (int(s), int(p)) for e, s, p in state["open"]}

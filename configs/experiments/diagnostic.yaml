@@ -1,8 +1,9 @@
 description: >
-  The spurious-feature diagnostic (README "see it work"): jaco/reach from 32x32 pixels where the expert's
+  The spurious-feature diagnostic (README): jaco/reach from 32x32 pixels where the expert's
   arm is dark and the agent's light (appearance variant), seen by the policy, the critic and the discriminator
   alike. GAIL's discriminator can tell expert from agent by colour on every frame; TRAIL's constraining sets
-  (the first K = 2 frames, before the expert has moved: see the expert-progress table) forbid that.
+  (the first K = 2 frames, before the expert has moved: see the expert-progress table) are meant to forbid
+  that (on the features diagnostic they did not: docs/results.md).
   Demonstrations train only the discriminator (learner.demos_in_rl false): a prototype with them in the RL
   replay found that the critic attaches their value to the appearance and every method fails (issue 7).
 tasks: [jaco/reach]

@@ -19,23 +19,23 @@ tasks:
 - jaco/reach
 methods:
   gail_aes_clean:
-    config: /work/exp/configs/gail_aes.yaml
+    config: gail_aes.yaml
     set:
     - env.variant.appearance=null
     - replay.demo_variant.appearance=null
     - discriminator.feature_keys=[prop_offsets]
     budget: 60000steps,7200s
   gail_aes_colour_only:
-    config: /work/exp/configs/gail_aes.yaml
+    config: gail_aes.yaml
     set:
     - discriminator.feature_keys=[body_appearance]
   bc:
-    config: /work/exp/configs/bc.yaml
+    config: bc.yaml
     set: []
     seeds:
     - 0
   oracle:
-    config: /work/exp/configs/oracle.yaml
+    config: oracle.yaml
     set: []
     seeds:
     - 0

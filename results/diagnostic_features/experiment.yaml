@@ -16,16 +16,16 @@ tasks:
 - jaco/reach
 methods:
   trail_random:
-    config: /work/exp/configs/trail_random.yaml
+    config: trail_random.yaml
     set: []
   trail_early:
-    config: /work/exp/configs/trail.yaml
+    config: trail.yaml
     set: []
   gail:
-    config: /work/exp/configs/gail.yaml
+    config: gail.yaml
     set: []
   gail_aes:
-    config: /work/exp/configs/gail_aes.yaml
+    config: gail_aes.yaml
     set: []
 seeds:
 - 0

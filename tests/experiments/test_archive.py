@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import json
+import re
+import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
+import yaml
 
 from tests.experiments.fakes import CONFIGS, write_run
 from trail.cli.experiment import main
 from trail.config import load_config
 from trail.experiments.archive import Archive, config_digest
-from trail.experiments.report import write_report
+from trail.experiments.report import planned_digest, write_report
 from trail.experiments.runner import plan_run
-from trail.experiments.spec import build_spec, config_dirs
+from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
 from trail.rundir import RunDir
 
 
@@ -142,3 +145,53 @@ def test_git_keeps_an_archives_records_and_ignores_a_top_level_runs_directory():
     paths = ["results/diagnostic_features/runs/jaco/reach/gail/seed0.json", "runs/calibration/experiment.yaml"]
     done = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=root, capture_output=True, text=True)
     assert done.stdout.split() == ["runs/calibration/experiment.yaml"], done.stdout + done.stderr
+
+
+RESULTS = CONFIGS.parent / "results"
+# A machine's absolute path: what a clone elsewhere does not have.
+MACHINE_PATH = re.compile(r"(?<![\w.~-])/(?:work|root|home|tmp|Users|mnt|opt|var|srv)/")
+
+
+def test_nothing_committed_under_results_names_a_machines_absolute_path():
+    found = [f"{path.relative_to(RESULTS)}: {match.group(0)}"
+             for path in sorted(RESULTS.rglob("*")) if path.suffix in (".json", ".yaml", ".md")
+             for match in [MACHINE_PATH.search(path.read_text())] if match]  # fmt: skip
+    assert found == []
+
+
+def test_an_experiment_records_a_repository_config_by_name_and_finds_one_recorded_elsewhere(tmp_path):
+    spec = build_spec({"tasks": "jaco/reach", "methods": "trail,gail", "seeds": 1, "budget": "10steps"}, config_dirs())
+    written = yaml.safe_load(spec.to_yaml())
+    assert [m["config"] for m in written["methods"].values()] == ["trail.yaml", "gail.yaml"]
+    # An archive written before, on a machine whose checkout was /elsewhere: its configs are found by name.
+    moved = build_spec({**written, "methods": {"gail": {"config": "/elsewhere/checkout/configs/gail.yaml"}}},
+                       config_dirs([tmp_path]))  # fmt: skip
+    assert moved.methods[0].config == (CONFIGS / "gail.yaml").resolve()
+    with pytest.raises(SpecError, match=re.escape("'/elsewhere/nothing.yaml' not found")):
+        build_spec({**written, "methods": {"x": {"config": "/elsewhere/nothing.yaml"}}}, config_dirs([tmp_path]))
+
+
+@pytest.mark.parametrize("name", sorted(p.parent.name for p in RESULTS.glob("*/experiment.yaml")))
+def test_every_committed_archive_rebuilds_its_report_byte_identical_from_a_copy_at_another_path(
+    name, tmp_path, monkeypatch
+):
+    copy = tmp_path / "a" / "copy"
+    shutil.copytree(RESULTS / name, copy)
+    monkeypatch.chdir(tmp_path)  # not the checkout: configs are found beside the package
+    assert main(["--report", str(copy)]) == 0
+    assert (copy / "report.json").read_bytes() == (RESULTS / name / "report.json").read_bytes()
+    tables = [line for line in (copy / "report.md").read_text().splitlines() if line.startswith("| ")]
+    assert tables == [line for line in (RESULTS / name / "report.md").read_text().splitlines() if line.startswith("| ")]
+
+
+def test_gails_digest_is_as_archived_and_trails_changed_with_its_constraining_sets():
+    """Issue 40 changed what TRAIL's sets hold under the same config, and nothing of GAIL's: an archived GAIL
+    run is still this config's, a TRAIL one is not taken for a run of today's code (its report still shows it)."""
+    spec = build_spec(read_spec_file(RESULTS / "diagnostic_features" / "experiment.yaml"),
+                      config_dirs([RESULTS / "diagnostic_features"]))  # fmt: skip
+    archive = Archive(RESULTS / "diagnostic_features")
+    for run in spec.runs(RESULTS / "diagnostic_features"):
+        archived = archive.get(run)
+        assert archived is not None
+        same = planned_digest(spec, run) == archived.config_digest
+        assert same == (run.method.name in ("gail", "gail_aes")), run

@@ -94,9 +94,9 @@ def test_runs_that_measured_the_colour_effect_get_its_table_and_figures_and_olde
     assert (trail["late_demos_colour_effect"], trail["holdout_late_demos_colour_effect"]) == (4.0, 8.0)
     assert trail["constraint_colour_effect"] == pytest.approx(0.4) and trail["constraint_auc"] == 0.75
     assert not {"late_demos_colour_effect", "constraint_auc", "holdout_reliance_ratio"} & set(gail)
-    for run in spec.runs(tmp_path):  # an archive of older runs: no such section at all
+    for run in spec.runs(tmp_path / "older"):  # runs from before issue 40: no such section at all
         write_run(run.path, f"{run.method.name}.yaml", [0.0, 0.5, 0.5], 0.1, stops=[12], demos=demos)
-    assert "## Where the colour effect sits" not in write_report(spec, tmp_path).read_text()
+    assert "## Where the colour effect sits" not in write_report(spec, tmp_path / "older").read_text()
 
 
 def test_a_report_of_runs_that_have_not_started_says_so(tmp_path):

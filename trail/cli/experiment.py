@@ -158,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     archive = _archive(args, spec, out if args.report else None)
     if args.report:
-        print(f"wrote {write_report(spec, out, archive)}")
+        print(f"wrote {write_report(spec, out, archive, as_archived=True)}")
         return 0
     from trail.experiments.runner import ExperimentRunner, launch_command, plan_run
 

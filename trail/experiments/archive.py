@@ -29,15 +29,31 @@ RUNS = "runs"
 # Config keys that do not change what a run measures: its wall-clock safety (the budget is learner steps, and a
 # run the safety stops is incomplete), where its demonstration datasets sit (replay.demo_* and env decide what
 # they hold), and the Rerun recording (what is drawn, not what is learnt).
-_UNMEASURED = {("launch", "max_wall_seconds"), ("replay", "demos"), ("replay", "holdout_demos")}
+_UNMEASURED = {("launch", "max_wall_seconds"), ("launch", "start_seconds"), ("replay", "demos"),
+               ("replay", "holdout_demos")}  # fmt: skip
 _UNMEASURED_SECTIONS = {"rerun"}
+# Bumped when TRAIL's constraining sets change meaning under an unchanged config (2: issue 40's paired random-policy
+# sets, early frames out of D's ordinary rows), so a TRAIL record made before is not taken for a run of now.
+TRAIL_SETS_VERSION = 2
+# Keys added after runs were archived, at the value that runs as before they existed: left out of the digest
+# while they hold it, so an archived run's digest stays what it was; any other value is another measurement.
+_ADDED_AT = {("discriminator", "feature_noise"): 0.0, ("discriminator", "additive"): False,
+             ("replay", "branches"): 50, ("replay", "branch_length"): 10}  # fmt: skip
 
 
 def config_digest(config: Config) -> str:
     """SHA-256 (hex, 16 characters) of the resolved config less the keys that do not change the measurement."""
     data = config.model_dump(mode="json")
-    kept = {section: {key: value for key, value in values.items() if (section, key) not in _UNMEASURED}
-            for section, values in data.items() if section not in _UNMEASURED_SECTIONS}  # fmt: skip
+
+    def kept_key(section: str, key: str, value: object) -> bool:
+        return (section, key) not in _UNMEASURED and not (
+            (section, key) in _ADDED_AT and _ADDED_AT[section, key] == value
+        )
+
+    kept: dict[str, object] = {section: {key: value for key, value in values.items() if kept_key(section, key, value)}
+                               for section, values in data.items() if section not in _UNMEASURED_SECTIONS}  # fmt: skip
+    if data["learner"]["method"] == "trail":  # what TRAIL's constraining sets hold changed with the same config
+        kept["constraining_sets"] = TRAIL_SETS_VERSION
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:16]
 
 

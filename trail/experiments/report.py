@@ -51,15 +51,17 @@ def _machine() -> str:
     return f"{platform.node() or 'this machine'}: {cores}, {platform.platform()}, torch {torch.__version__}"
 
 
-def gather(spec: ExperimentSpec, out: Path, archive: Archive | None) -> Records:
+def gather(spec: ExperimentSpec, out: Path, archive: Archive | None, as_archived: bool = False) -> Records:
     """Every run's record: from its run directory in `out` (archived once finished) or else from `archive`, at
-    the digest of the config the spec gives it."""
+    the digest of the config the spec gives it (`as_archived`: whatever the archive holds, the report of an
+    archive as it was measured, even by code that has changed what a config means since)."""
     from trail.experiments.runner import short_of_steps
 
     records: Records = {}
     for run in spec.runs(out):
         rundir = RunDir(run.path)
-        archived = archive.get(run, planned_digest(spec, run)) if archive is not None else None
+        digest = None if as_archived else planned_digest(spec, run)
+        archived = archive.get(run, digest) if archive is not None else None
         if rundir.config_file.is_file():
             end = rundir.read_state().get("end") or {}
             complete = bool(end.get("complete")) and not short_of_steps(spec.budget_of(run.method), end)
@@ -375,10 +377,10 @@ def _instruments(record: RunRecord) -> dict[str, Any]:
     return found
 
 
-def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None) -> Path:
-    """Write DIR/report.md (and its PNGs) and DIR/report.json from the runs in `out` and the `archive`; returns
-    report.md's path."""
-    records = gather(spec, out, archive)
+def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None, as_archived: bool = False) -> Path:
+    """Write DIR/report.md (and its PNGs) and DIR/report.json from the runs in `out` and the `archive` (see
+    `gather` for `as_archived`); returns report.md's path."""
+    records = gather(spec, out, archive, as_archived)
     groups = _group(spec, records)
     shared = ", ".join(f"`{o}`" for o in spec.overrides) or "–"
     where = "" if archive is None else f" Archive: `{archive.root}`."

@@ -24,6 +24,7 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _SPEC_KEYS = ("name", "description", "tasks", "methods", "seeds", "budget", "set", "parallel", "backend")
 # With a learner-step budget only, runs still need a wall limit: one that never binds.
 UNLIMITED_WALL_SECONDS = 365 * 86400.0
+REPO_CONFIGS = Path(trail.__file__).resolve().parent.parent / "configs"  # the configs/ beside the package
 MAX_SEEDS = 1000  # a count past this is a typo, and its tuple of seeds would fill memory
 
 
@@ -130,10 +131,11 @@ class ExperimentSpec:
         return method.budget or self.budget
 
     def to_yaml(self) -> str:
-        """The spec as a YAML file that `load_spec` reads back (method configs as absolute paths)."""
+        """The spec as a YAML file that `load_spec` reads back: a method config of the repository's configs/ by
+        its name there, so the file rebuilds on a clone at any path; any other config by its absolute path."""
 
         def method(m: MethodSpec) -> dict[str, Any]:
-            entry: dict[str, Any] = {"config": str(m.config), "set": list(m.overrides)}
+            entry: dict[str, Any] = {"config": portable_config(m.config), "set": list(m.overrides)}
             entry |= {"budget": m.budget.text()} if m.budget is not None else {}
             return entry | ({"seeds": list(m.seeds)} if m.seeds is not None else {})
 
@@ -153,13 +155,25 @@ class ExperimentSpec:
 
 def config_dirs(extra: Sequence[Path] = ()) -> list[Path]:
     """Where method names are looked up: `extra`, ./configs, then the configs/ beside the installed package."""
-    repo_configs = Path(trail.__file__).resolve().parent.parent / "configs"
-    return [*extra, Path("configs"), repo_configs]
+    return [*extra, Path("configs"), REPO_CONFIGS]
+
+
+def portable_config(path: Path) -> str:
+    """`path` as an experiment.yaml records it: relative to the repository's configs/ when it lies there."""
+    try:
+        return Path(path).resolve().relative_to(REPO_CONFIGS.resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def find_config(name: str, dirs: Sequence[Path]) -> Path:
-    """A method name (`trail`) or file name (`trail.yaml`, `../gail.yaml`) to an existing config file."""
+    """A method name (`trail`) or file name (`trail.yaml`, `../gail.yaml`) to an existing config file. An
+    absolute path that does not exist here but names a file of a `configs/` directory (an archive written on
+    another machine before configs were recorded by name) is looked up by that name."""
     candidates = [Path(name)] if Path(name).suffix in (".yaml", ".yml") else [Path(f"{name}.yaml")]
+    parts = candidates[0].parts
+    if candidates[0].is_absolute() and "configs" in parts:
+        candidates.append(Path(*parts[len(parts) - parts[::-1].index("configs") :]))
     for directory in dirs:
         for candidate in candidates:
             path = candidate if candidate.is_absolute() else directory / candidate
