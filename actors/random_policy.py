@@ -11,6 +11,7 @@ every expert-setting frame has an agent-setting twin that differs only in the se
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -64,26 +65,36 @@ def expert_setting(config: Config, demos: str, seed: int = 0) -> gym.Env:
     return env_from_config(config.env, seed=seed, **variant)
 
 
+def _settings(config: Config, demos: str, seed: int) -> tuple[gym.Env, gym.Env]:
+    """The demonstrator's setting and the actors', the two every pair of constraining episodes runs in."""
+    return expert_setting(config, demos, seed), env_from_config(config.env, seed=seed)
+
+
+def _random_pairs(settings: tuple[gym.Env, gym.Env], count: int, rng: np.random.Generator) -> Iterator[list[dict]]:
+    """`count` random-policy episodes in each setting, pair i from the same reset seed with the same actions."""
+    for _ in range(count):
+        reset_seed, action_seed = int(rng.integers(2**31)), int(rng.integers(2**63))
+        yield [random_episode(env, reset_seed, np.random.default_rng(action_seed)) for env in settings]
+
+
+def _common(pair: list[dict[str, np.ndarray]]) -> list[dict[str, np.ndarray]]:
+    """A pair's frames cut to the shorter one (one setting's episode may end first)."""
+    length = min(len(next(iter(frames.values()))) for frames in pair)
+    return [{key: value[:length] for key, value in frames.items()} for frames in pair]
+
+
 def random_twins(config: Config, demos: str, episodes: int, seed: int) -> LateFrames:
     """`episodes` random-policy episodes in the demonstrator's setting (`recorded`) and their twins in the
     actors' env (`replayed`: the same reset seed and actions, frame by frame): TRAIL-Random's kind of
     constraining frames, for the colour-effect probe."""
-    rng = np.random.default_rng(seed)
-    settings = (expert_setting(config, demos, seed), env_from_config(config.env, seed=seed))
-    recorded: list[dict[str, np.ndarray]] = []
-    replayed: list[dict[str, np.ndarray]] = []
+    settings = _settings(config, demos, seed)
     try:
-        for _ in range(episodes):
-            reset_seed, action_seed = int(rng.integers(2**31)), int(rng.integers(2**63))
-            pair = [random_episode(env, reset_seed, np.random.default_rng(action_seed))["observations"]
-                    for env in settings]  # fmt: skip
-            length = min(len(next(iter(frames.values()))) for frames in pair)  # one may end first
-            recorded.append({key: value[:length] for key, value in pair[0].items()})
-            replayed.append({key: value[:length] for key, value in pair[1].items()})
+        pairs = [_common([e["observations"] for e in pair]) for pair in
+                 _random_pairs(settings, episodes, np.random.default_rng(seed))]  # fmt: skip
     finally:
         for env in settings:
             env.close()
-    return LateFrames(_join(recorded), _join(replayed), episodes)
+    return LateFrames(_join([p[0] for p in pairs]), _join([p[1] for p in pairs]), episodes)
 
 
 Branch = tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]  # expert frames, agent frames, actions
@@ -99,7 +110,7 @@ def demo_branches(config: Config, demos: str, count: int, seed: int) -> list[Bra
 
     episodes = load_demos(demos, config.env)
     rng = np.random.default_rng(seed)
-    settings = (expert_setting(config, demos, seed), env_from_config(config.env, seed=seed))
+    settings = _settings(config, demos, seed)
     branches: list[Branch] = []
     try:
         for _ in range(count):
@@ -107,10 +118,8 @@ def demo_branches(config: Config, demos: str, count: int, seed: int) -> list[Bra
             t = int(rng.integers(len(episode.actions)))  # any frame that has a step after it
             shape = (config.replay.branch_length, *settings[1].action_space.shape)
             actions = rng.uniform(-1.0, 1.0, shape).astype(np.float32)
-            pair = [_branch(env, episode.seed, episode.actions[:t], actions) for env in settings]
-            length = min(len(next(iter(frames.values()))) for frames in pair)  # the episode may end first
-            expert, agent = ({key: value[:length] for key, value in frames.items()} for frames in pair)
-            branches.append((expert, agent, actions[: length - 1]))
+            expert, agent = _common([_branch(env, episode.seed, episode.actions[:t], actions) for env in settings])
+            branches.append((expert, agent, actions[: len(next(iter(expert.values()))) - 1]))
     finally:
         for env in settings:
             env.close()
@@ -157,17 +166,11 @@ def fill_branch_tables(config: Config, replay: Any, demos: str, seed: int = 0) -
 def fill_random_tables(config: Config, replay: Any, demos: str, seed: int = 0) -> int:
     """Write `replay.random_episodes` paired random-policy episodes into each of the random tables (episode i of
     both from the same reset seed with the same actions); returns frames."""
-    rng = np.random.default_rng(seed)
-    settings = {
-        "random_expert": expert_setting(config, demos, seed),
-        "random_agent": env_from_config(config.env, seed=seed),
-    }
+    settings = _settings(config, demos, seed)
     frames = 0
     try:
-        for i in range(config.replay.random_episodes):
-            reset_seed, action_seed = int(rng.integers(2**31)), int(rng.integers(2**63))
-            for table, env in settings.items():
-                episode = random_episode(env, reset_seed, np.random.default_rng(action_seed))
+        for i, pair in enumerate(_random_pairs(settings, config.replay.random_episodes, np.random.default_rng(seed))):
+            for table, episode in zip(("random_expert", "random_agent"), pair, strict=True):
                 chunks = episode_chunks(
                     episode["observations"], episode["actions"], episode["rewards"],
                     episode=RANDOM_EPISODE_BASE - i, terminated=episode["terminated"],
@@ -176,6 +179,6 @@ def fill_random_tables(config: Config, replay: Any, demos: str, seed: int = 0) -
                     replay.insert(chunk, table=table)
                     frames += chunk.frames
     finally:
-        for env in settings.values():
+        for env in settings:
             env.close()
     return frames
