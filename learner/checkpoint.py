@@ -242,6 +242,18 @@ def resolve_checkpoint(path: str | Path) -> Path:
     raise CheckpointError(f"no checkpoint at {path}: expected a checkpoint directory holding {LEARNER_FILE}")
 
 
+def choose_checkpoint(checkpoints: str | Path, given: str | None) -> Path:
+    """The ``learner.pt`` a command's ``--checkpoint`` names: the learner step of a checkpoint kept under
+    `checkpoints` (a run's checkpoints/), a checkpoint given as for `resolve_checkpoint`, or (None) the newest."""
+    if given is None or not given.isdigit():
+        return resolve_checkpoint(given if given is not None else checkpoints)
+    kept = {checkpoint_step(path): path for path in list_checkpoints(checkpoints)}
+    if int(given) not in kept:
+        steps = ", ".join(map(str, sorted(kept))) or "none"
+        raise CheckpointError(f"--checkpoint {given}: no checkpoint at that learner step (kept: {steps})")
+    return kept[int(given)] / LEARNER_FILE
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """The state saved by `save_checkpoint`, on the CPU, loaded with ``weights_only=True``."""
     file = resolve_checkpoint(path)

@@ -16,11 +16,10 @@ import dataclasses
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import cv2
 import gymnasium as gym
 import numpy as np
 
-from trail.observations import CAMERA_PREFIX
+from trail.observations import CAMERA_PREFIX, area_bins
 
 STATE_KEY, IMAGE_KEY = "state", "image"
 
@@ -125,6 +124,15 @@ class ObservationMap:
         if images.dtype != np.uint8:
             images = np.clip(np.rint(images.astype(np.float32) * entry.scale), 0, 255).astype(np.uint8)
         if images.shape[1:3] != (self.image_size, self.image_size):
-            size = (self.image_size, self.image_size)
-            images = np.stack([cv2.resize(image, size, interpolation=cv2.INTER_AREA) for image in images])
+            images = area_resize(images, self.image_size)
         return images if stacked else images[0]
+
+
+def area_resize(images: np.ndarray, size: int) -> np.ndarray:
+    """uint8 [N, H, W, 3] -> [N, size, size, 3]: each pixel the mean of its area bin, rounded half to even. The
+    bins' sums are whole numbers, exact in float32, so the exported policy's torch resize gives the same bytes."""
+    rows, row_counts = area_bins(images.shape[1], size)
+    columns, column_counts = area_bins(images.shape[2], size)
+    sums = rows @ images.astype(np.float32).transpose(0, 3, 1, 2) @ columns.T  # [N, 3, size, size]
+    means = sums / np.outer(row_counts, column_counts)
+    return np.rint(means).astype(np.uint8).transpose(0, 2, 3, 1)

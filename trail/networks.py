@@ -14,12 +14,13 @@ import math
 from collections.abc import Mapping, Sequence
 
 import gymnasium as gym
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from trail.config import Config
-from trail.observations import CAMERA_PREFIX, camera_keys, proprio_keys  # noqa: F401  (re-exported)
+from trail.observations import CAMERA_PREFIX, area_bins, camera_keys, proprio_keys  # noqa: F401  (re-exported)
 
 
 def mlp(in_dim: int, hidden_sizes: Sequence[int], out_dim: int) -> nn.Sequential:
@@ -116,11 +117,8 @@ def area_weights(length: int, size: int, like: Tensor) -> Tensor:
 
 @functools.cache  # per device too: no host-to-device copy on every resize of a CUDA batch
 def _area_weights(length: int, size: int, dtype: torch.dtype, device: torch.device) -> Tensor:
-    weights = torch.zeros(size, length, dtype=torch.float64)
-    for i in range(size):
-        start, end = (i * length) // size, -(-((i + 1) * length) // size)
-        weights[i, start:end] = 1.0 / (end - start)
-    return weights.to(device, dtype)
+    members, counts = area_bins(length, size)
+    return torch.from_numpy(members.astype(np.float64) / counts[:, None]).to(device, dtype)
 
 
 # Standardised features: a dimension that does not vary in the fitting batch (a touch sensor before any

@@ -11,7 +11,7 @@ methods:
   gail_aes: gail_aes.yaml
 seeds: 1
 budget: 40000steps,6h  # B: the calibration's positive control fixed it (docs/results.md); wall: a safety, over
-                       # twice the ~2.3 h a run takes at the 5.0 updates/s measured on 2 cores (pixel D's batch)
+                       # twice the 68-81 minutes the archived runs took on 2 cores (results/diagnostic_pixel_d)
 set:
   env: {observation: features+pixels, image_size: 24, episode_length: 50, variant: {appearance: agent}}
   replay: {demo_variant: {appearance: expert}, demo_episodes: 5, holdout_episodes: 25, n_step: 5, min_size: 1000}

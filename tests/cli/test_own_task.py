@@ -161,13 +161,14 @@ np.save(sys.argv[4], actions)
 """
 
 
-def _live_and_exported(run: Path, demos: str, tmp_path: Path, name: str) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The live policy's actions on 17 recorded frames and the exported file's, loaded by its own runtime."""
+def _live_and_exported(run: Path, tmp_path: Path, name: str) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The live policy's actions on 17 frames of the user's env and the exported file's on the same frames as the
+    env itself returns them (its keys, float64 state, 48 x 48 render), loaded by its own runtime."""
     from trail.actors.actor import ActingNetworks
     from trail.cli.export import main as export_main
+    from trail.export import user_env
     from trail.learner.checkpoint import load_checkpoint
     from trail.rundir import RunDir
-    from trail.tasks.datasets import load_demos
     from trail.tasks.factory import env_from_config
 
     out = tmp_path / name
@@ -176,14 +177,21 @@ def _live_and_exported(run: Path, demos: str, tmp_path: Path, name: str) -> tupl
         assert export_main(["--run-dir", str(run), "--checkpoint", "40", "--out", str(out)]) == 0
     assert not [str(w.message) for w in caught if issubclass(w.category, DeprecationWarning)]  # torch's, silenced
     config = RunDir(run).read_config()
-    observations = {key: value[:17] for key, value in load_demos(demos, config.env)[0].observations.items()}
     env = env_from_config(config.env)
+    inner = user_env(env)
+    raw_env, rng = inner.env, np.random.default_rng(0)
+    frames = [raw_env.reset(seed=3)[0]]
+    while len(frames) < 17:
+        frames.append(raw_env.step(rng.uniform(-1.0, 1.0, 2).astype(np.float32))[0])
+    raw = {key: np.stack([frame[key] for frame in frames]) for key in frames[0]}
+    mapped = inner.map.stacked(raw)  # what the actors feed the networks
     networks = ActingNetworks(config, env.observation_space, env.action_space)
     [kept] = [path for path in list_checkpoints(run / "checkpoints") if checkpoint_step(path) == 40]
     networks.networks.load_state_dict(load_checkpoint(kept)["learner"]["networks"])
     with torch.no_grad():
-        live = networks.networks.act({k: torch.from_numpy(v) for k, v in observations.items()}).numpy()
-    np.savez(tmp_path / "obs.npz", **observations)
+        live = networks.networks.act({k: torch.from_numpy(v) for k, v in mapped.items()}).numpy()
+    env.close()
+    np.savez(tmp_path / "obs.npz", **raw)
     kind = "torchscript" if name.endswith(".pt") else "onnx"
     check = subprocess.run([sys.executable, "-c", EXPORT_CHECK, kind, str(tmp_path / "obs.npz"), str(out),
                             str(tmp_path / "actions.npy")], capture_output=True, text=True, timeout=120,
@@ -192,25 +200,29 @@ def _live_and_exported(run: Path, demos: str, tmp_path: Path, name: str) -> tupl
     return live, np.load(tmp_path / "actions.npy"), json.loads(out.with_name(f"{name}.json").read_text())
 
 
-def test_the_torchscript_export_acts_as_the_live_policy_without_trail(trained, demos, tmp_path):
+def test_the_torchscript_export_acts_on_the_envs_own_observations_without_trail(trained, tmp_path):
     from trail.cli.export import main as export_main
 
     run = trained[0]
-    live, exported, sidecar = _live_and_exported(run, demos, tmp_path, "policy.pt")
-    assert exported.shape == live.shape == (17, 2)
+    live, exported, sidecar = _live_and_exported(run, tmp_path, "policy.pt")
+    assert exported.shape == live.shape == (17, 2) and np.ptp(live, axis=0).min() > 0  # the frames move the policy
     np.testing.assert_allclose(exported, live, atol=1e-5)
     assert sidecar["learner_step"] == 40 and sidecar["task"] == "gym:Reacher-v5" and sidecar["kind"] == "torchscript"
-    assert sidecar["observations"]["pixels_render"] == {"shape": [32, 32, 3], "dtype": "uint8"}
-    assert sidecar["observations"]["state"] == {"shape": [10], "dtype": "float32"}
+    assert sidecar["input"] == "dict" and sidecar["image_size"] == 32
+    assert sidecar["observations"] == {
+        "state": {"shape": [10], "dtype": "float64"},
+        "render": {"shape": [48, 48, 3], "dtype": "uint8"},
+    }  # the env's own
+    assert sidecar["trail_observations"]["pixels_render"] == {"shape": [32, 32, 3], "dtype": "uint8"}
     assert sidecar["action"]["low"] == [-1.0, -1.0] and len(sidecar["config_digest"]) == 16
     before = (tmp_path / "policy.pt").read_bytes()
     assert export_main(["--run-dir", str(run), "--out", str(tmp_path / "policy.pt")]) == 2  # not overwritten
     assert (tmp_path / "policy.pt").read_bytes() == before
 
 
-def test_the_onnx_export_acts_as_the_live_policy_in_onnxruntime(trained, demos, tmp_path):
+def test_the_onnx_export_acts_on_the_envs_own_observations_in_onnxruntime(trained, tmp_path):
     pytest.importorskip("onnxruntime", reason=reason("onnx"))
-    live, exported, sidecar = _live_and_exported(trained[0], demos, tmp_path, "policy.onnx")
+    live, exported, sidecar = _live_and_exported(trained[0], tmp_path, "policy.onnx")
     np.testing.assert_allclose(exported, live, atol=1e-5)
     assert sidecar["kind"] == "onnx"
 

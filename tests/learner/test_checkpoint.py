@@ -16,7 +16,9 @@ from tests.learner.setups import small_config
 from trail.learner.checkpoint import (
     MANIFEST_FILE,
     CheckpointError,
+    checkpoint_step,
     checkpoint_time,
+    choose_checkpoint,
     latest_checkpoint,
     list_checkpoints,
     load_checkpoint,
@@ -170,3 +172,16 @@ def test_torch_s_runtime_error_on_a_full_disk_is_the_same_one_line_and_other_err
     with pytest.raises(RuntimeError, match="PytorchStreamWriter"):
         save_checkpoint(tmp_path, {"learner": {"steps": 20}})
     assert os.listdir(tmp_path) == ["step-000000010"]
+
+
+def test_a_commands_checkpoint_is_a_kept_step_a_directory_a_file_or_the_newest(tmp_path):
+    for step in (10, 20, 30):
+        save_checkpoint(tmp_path, {"learner": {"steps": step}}, keep=3)
+    kept = {checkpoint_step(path): path / "learner.pt" for path in list_checkpoints(tmp_path)}
+    newest, middle = kept[30], kept[20]
+    assert choose_checkpoint(tmp_path, None) == newest
+    assert choose_checkpoint(tmp_path, "20") == middle  # a learner step of a kept checkpoint
+    assert choose_checkpoint(tmp_path, str(middle.parent)) == middle
+    assert choose_checkpoint(tmp_path, str(middle)) == middle
+    with pytest.raises(CheckpointError, match=r"^--checkpoint 25: no checkpoint at that .* \(kept: 10, 20, 30\)$"):
+        choose_checkpoint(tmp_path, "25")

@@ -14,6 +14,12 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+def add_checkpoint_argument(parser: argparse.ArgumentParser) -> None:
+    """The ``--checkpoint`` option of the commands that read a run's checkpoint, in the same forms everywhere."""
+    parser.add_argument("--checkpoint", metavar="STEP|PATH", help="the learner step of a kept checkpoint, or a "
+                        "checkpoint directory or its learner.pt (default: the run's latest)")  # fmt: skip
+
+
 def add_set_argument(parser: argparse.ArgumentParser, dest: str, help: str) -> None:
     """The repeatable ``--set KEY=VALUE`` option every command has, collected into ``dest``."""
     text = f"{help} (repeatable)"

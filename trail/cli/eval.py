@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from trail.config import Config
     from trail.rundir import RunDir
 
-from trail.cli.common import Parser, UsageError, add_set_argument
+from trail.cli.common import Parser, UsageError, add_checkpoint_argument, add_set_argument
 
 PROG = "trail-eval"
 FRESH_SEED_OFFSET = 500_000  # fresh seeds start at eval.seed + this, away from the evaluator's own seeds
@@ -31,7 +31,7 @@ def parser() -> argparse.ArgumentParser:
         "success rate and return on fresh seeds and on the reset seeds of the run's held-out demonstrations.",
     )
     parser.add_argument("--run-dir", required=True, metavar="DIR", help="the run directory (holds config.yaml)")
-    parser.add_argument("--checkpoint", metavar="PATH", help="checkpoint dir or learner.pt (default: the run's latest)")
+    add_checkpoint_argument(parser)
     parser.add_argument("--task", metavar="NAME", help="evaluate on another task or variant, e.g. jaco/lift_distracted")
     parser.add_argument("--episodes", type=int, default=20, metavar="N", help="fresh-seed episodes (default 20)")
     parser.add_argument("--seed", type=int, metavar="S", help="first fresh seed (default eval.seed + 500000)")
@@ -178,14 +178,14 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
     import torch
 
     from trail.actors.evaluator import run_episode, summarize
-    from trail.learner.checkpoint import load_learner_state, resolve_checkpoint
+    from trail.learner.checkpoint import choose_checkpoint, load_learner_state
     from trail.observations import camera_keys
     from trail.rundir import RunDirError
     from trail.tasks.datasets import load_demos
     from trail.tasks.demos import DemoError
     from trail.tasks.factory import env_from_config
 
-    file = resolve_checkpoint(args.checkpoint if args.checkpoint is not None else run.checkpoints)
+    file = choose_checkpoint(run.checkpoints, args.checkpoint)
     learner = load_learner_state(file)
     run.read_state()  # a torn run.json is refused now, not after the evaluation
     base = args.seed if args.seed is not None else config.eval.seed + FRESH_SEED_OFFSET

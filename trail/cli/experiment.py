@@ -34,7 +34,9 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", metavar="N", help="number of seeds (0 .. N-1)")
     parser.add_argument("--budget", metavar="B", help="per run: 2h, 30m, 600s, 20000steps, or both (20000steps,30m)")
     parser.add_argument("--parallel", type=int, metavar="K", help="runs at a time (default 1)")
-    parser.add_argument("--backend", choices=("local", "ray"), help="where runs execute (default local)")
+    parser.add_argument("--backend", choices=("local", "ray"), help="where runs execute: local (the default); ray is "
+                        "refused for now, as a matrix's runs are started here (one run on Ray: trail-launch "
+                        "--backend ray)")  # fmt: skip
     add_set_argument(parser, "overrides", "a config override for every run, e.g. --set learner.batch_size=64")
     parser.add_argument("--out", metavar="DIR", help="the experiment directory")
     parser.add_argument(
@@ -48,6 +50,19 @@ def parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="where finished runs' summaries are kept and looked up "
         "(default results/<spec name>, for a matrix given by --spec or stored with its name)",
+    )
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="run every run into --out afresh: read no archive and write none (to reproduce a published result "
+        "without touching it; resume with the same command)",
+    )
+    parser.add_argument(
+        "--compare",
+        metavar="DIR",
+        help="set the runs in DIR (an --out run with --fresh) beside the published archive (--archive, default "
+        "results/<spec name>): per run the published final success, the rerun's, and whether they differ by no "
+        "more than the published seeds do; writes DIR/compare.md and DIR/compare.json",
     )
     parser.add_argument("--dry-run", action="store_true", help="print what each run would do and exit")
     return parser
@@ -124,20 +139,39 @@ def _check_stored(out: Path, spec: ExperimentSpec) -> None:
         )
 
 
+def _compare(spec: ExperimentSpec, out: Path, archive: Archive | None) -> int:
+    """--compare DIR: the table of DIR's runs beside the archive, printed and written into DIR."""
+    from trail.experiments.compare import write_comparison
+
+    if archive is None or not archive.root.is_dir():
+        where = "none" if archive is None else str(archive.root)
+        print(f"{PROG}: error: --compare {out}: no published archive to compare with ({where}): expected "
+              "--archive DIR", file=sys.stderr)  # fmt: skip
+        return 2
+    path, lines = write_comparison(spec, out, archive)
+    print("\n".join(lines))
+    print(f"wrote {path}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
 
     try:
         args = parser().parse_args(argv)
-        if args.report and args.out:
-            raise UsageError("--report and --out exclude each other: expected --report DIR alone, or --out DIR")
-        target = args.report or args.out
-        if not target:
-            raise UsageError("expected --out DIR (the experiment directory), or --report DIR")
-        out = Path(target)
-        if args.report:
+        given = [flag for flag in ("out", "report", "compare") if getattr(args, flag)]
+        if len(given) > 1:
+            raise UsageError(f"--{' and --'.join(given)} exclude each other: expected one of --out DIR, --report DIR "
+                             "or --compare DIR")  # fmt: skip
+        if not given:
+            raise UsageError("expected --out DIR (the experiment directory), --report DIR or --compare DIR")
+        if args.fresh and args.archive:
+            raise UsageError(f"--fresh reads and writes no archive: expected no --archive (given {args.archive})")
+        out = Path(getattr(args, given[0]))
+        if args.report or args.compare:
             if not (out / SPEC_FILE).is_file():
-                raise UsageError(f"--report {out}: it holds no {SPEC_FILE}: expected the --out of a trail-experiment")
+                raise UsageError(f"--{given[0]} {out}: it holds no {SPEC_FILE}: expected the --out of a "
+                                 "trail-experiment")  # fmt: skip
             data, dirs = _spec_data(argparse.Namespace(**{**vars(args), "spec": str(out / SPEC_FILE)}), out)
         else:
             data, dirs = _spec_data(args, out)
@@ -149,14 +183,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"--backend {spec.backend}: expected local (matrices run on this machine; a single run on "
                 "Ray is trail-launch --backend ray)"
             )
-        if not args.report:
+        if args.out:
             _check_stored(out, spec)
     except (UsageError, SpecError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
     from trail.experiments.report import write_report
 
-    archive = _archive(args, spec, out if args.report else None)
+    archive = None if args.fresh else _archive(args, spec, out if args.report else None)
+    if args.compare:
+        return _compare(spec, out, archive)
     if args.report:
         print(f"wrote {write_report(spec, out, archive, as_archived=True)}")
         return 0

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from trail.cli.common import Parser, UsageError
+from trail.cli.common import Parser, UsageError, add_checkpoint_argument
 
 PROG = "trail-export"
 
@@ -15,28 +15,16 @@ PROG = "trail-export"
 def parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog=PROG,
-        description="Write a run's policy (observation dict -> action in the env's units) as TorchScript (.pt) or "
+        description="Write a run's policy (the env's own observation, as its reset and step return it -> action in "
+        "the env's units) as TorchScript (.pt) or "
         "ONNX (.onnx, needs the onnx extra), loadable without trail, and beside it <out>.json: the observation "
         "keys, shapes and dtypes, the action space, the config digest and the checkpoint.",
     )
     parser.add_argument("--run-dir", required=True, metavar="DIR", help="the run directory (holds config.yaml)")
-    parser.add_argument("--checkpoint", metavar="STEP", help="the learner step of a kept checkpoint, or a checkpoint "
-                        "directory or learner.pt (default: the run's latest)")  # fmt: skip
+    add_checkpoint_argument(parser)
     parser.add_argument("--out", required=True, metavar="FILE", help="policy.pt (TorchScript) or policy.onnx (ONNX)")
     parser.add_argument("--force", action="store_true", help="replace an existing FILE and its sidecar")
     return parser
-
-
-def _checkpoint(run_dir: Path, given: str | None) -> Path:
-    from trail.learner.checkpoint import checkpoint_step, list_checkpoints, resolve_checkpoint
-
-    if given is None or not given.isdigit():
-        return resolve_checkpoint(given if given is not None else run_dir / "checkpoints")
-    kept = {checkpoint_step(path): path for path in list_checkpoints(run_dir / "checkpoints")}
-    if int(given) not in kept:
-        steps = ", ".join(map(str, sorted(kept))) or "none"
-        raise UsageError(f"--checkpoint {given}: no checkpoint at that learner step (kept: {steps})")
-    return resolve_checkpoint(kept[int(given)])
 
 
 def export(args: argparse.Namespace) -> Path:
@@ -44,27 +32,31 @@ def export(args: argparse.Namespace) -> Path:
     import torch
 
     from trail.experiments.archive import config_digest
-    from trail.export import ExportedPolicy, env_bounds, write_export
-    from trail.learner.checkpoint import checkpoint_step, load_into, load_learner_state
+    from trail.export import ExportedPolicy, env_bounds, env_input, write_export
+    from trail.learner.checkpoint import checkpoint_step, choose_checkpoint, load_into, load_learner_state
     from trail.networks import actor_critic_from_config
     from trail.rundir import RunDir
     from trail.tasks.factory import env_from_config
 
     run = RunDir(args.run_dir)
     config = run.read_config()
-    file = _checkpoint(run.path, args.checkpoint)
+    file = choose_checkpoint(run.checkpoints, args.checkpoint)
     learner = load_learner_state(file)
     env = env_from_config(config.env)
     try:
-        space, low_high = env.observation_space, env_bounds(env)
-        networks = actor_critic_from_config(config, space, env.action_space)
+        (space, inputs), low_high, env_space = env_input(env), env_bounds(env), env.observation_space
+        networks = actor_critic_from_config(config, env_space, env.action_space)
     finally:
         env.close()
     load_into(networks, learner["networks"], file)
     torch.set_num_threads(1)
-    module = ExportedPolicy(networks.requires_grad_(False), *low_high)
+    module = ExportedPolicy(networks.requires_grad_(False), *low_high, inputs=inputs)
     extra = {"task": config.env.task, "config_digest": config_digest(config), "checkpoint": str(file),
              "learner_step": checkpoint_step(file.parent), "method": config.learner.method}  # fmt: skip
+    if inputs is not None:  # a user env: what its observation becomes inside
+        extra["trail_observations"] = {key: {"shape": list(sub.shape), "dtype": str(sub.dtype)}
+                                       for key, sub in env_space.spaces.items()}  # fmt: skip
+        extra["image_size"] = config.env.image_size
     return write_export(module, space, Path(args.out), extra)
 
 

@@ -21,7 +21,8 @@ ACTORS_PER_CORE = 4
 def parser() -> argparse.ArgumentParser:
     parser = Parser(
         prog=PROG,
-        description="Run TRAIL: actors, replay, learner and evaluator as processes on this machine, until "
+        description="Run TRAIL: actors, replay, learner and evaluator as processes on this machine (or, with "
+        "--backend ray, as Ray actors across a cluster), until "
         "launch.max_learner_steps or launch.max_wall_seconds. With no arguments: the paper's TRAIL on jaco/lift "
         "from pixels, 2 actors, 10 minutes, demonstrations recorded by the scripted expert.",
     )

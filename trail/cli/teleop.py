@@ -43,7 +43,9 @@ def parser() -> argparse.ArgumentParser:
                         help="the token the page's URL carries (default: a new random one each run)")  # fmt: skip
     access.add_argument("--no-token", action="store_true",
                         help="no token: any local process may drive it (unsafe on a shared machine)")  # fmt: skip
-    parser.add_argument("--spacemouse", action="store_true", help="also read a 3Dconnexion SpaceMouse (pyspacemouse)")
+    parser.add_argument("--spacemouse", action="store_true", help="also read a 3Dconnexion SpaceMouse (refused "
+                        "without the spacemouse extra, pip install -e '.[spacemouse]', the system's libhidapi "
+                        "and a device)")  # fmt: skip
     parser.add_argument("--force", action="store_true", help="replace datasets that already exist")
     add_set_argument(parser, "sets", "task variant option, e.g. --set distractors=2 --set episode_length=100")
     return parser

@@ -118,6 +118,15 @@ class Archive:
         record = record_from_json(json.loads(path.read_text()), path)
         return record if digest is None or record.config_digest == digest else None
 
+    def records(self, task: str, method: str) -> dict[int, RunRecord]:
+        """Every seed's record of one arm, by seed (whatever seeds a spec that reads it runs)."""
+        found = {}
+        for path in sorted((self.root / RUNS / task / method).glob("seed*.json")):
+            if path.stem[len("seed") :].isdigit():
+                record = record_from_json(json.loads(path.read_text()), path)
+                found[record.seed] = record
+        return found
+
     def put(self, record: RunRecord, run: RunSpec) -> Path:
         """Write `record` as `run`'s (atomically: a staging file, then a rename)."""
         path = self.path(run)
