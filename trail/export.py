@@ -132,7 +132,8 @@ def example_observation(space: gym.Space, batch: int = 2, seed: int = 0) -> dict
     return draw(space)
 
 
-def _described(space: gym.Space) -> dict[str, Any]:
+def describe(space: gym.Space) -> dict[str, Any]:
+    """Shapes (one observation) and dtypes of a Dict space's keys, or of a Box."""
     if isinstance(space, gym.spaces.Dict):
         return {key: {"shape": list(sub.shape), "dtype": str(sub.dtype)} for key, sub in space.spaces.items()}
     return {"shape": list(space.shape), "dtype": str(space.dtype)}
@@ -144,7 +145,7 @@ def sidecar(space: gym.Space, low: np.ndarray, high: np.ndarray, **extra: Any) -
     format, and for a user env the image size and TRAIL's keys it maps onto)."""
     form = "dict" if isinstance(space, gym.spaces.Dict) else "array"
     action = {"shape": list(low.shape), "dtype": "float32", "low": low.tolist(), "high": high.tolist()}
-    return {"format": SIDECAR_FORMAT, "input": form, "observations": _described(space), "action": action,
+    return {"format": SIDECAR_FORMAT, "input": form, "observations": describe(space), "action": action,
             "batched": True, **extra}  # fmt: skip
 
 

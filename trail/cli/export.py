@@ -32,7 +32,7 @@ def export(args: argparse.Namespace) -> Path:
     import torch
 
     from trail.experiments.archive import config_digest
-    from trail.export import ExportedPolicy, env_bounds, env_input, write_export
+    from trail.export import ExportedPolicy, describe, env_bounds, env_input, write_export
     from trail.learner.checkpoint import checkpoint_step, choose_checkpoint, load_into, load_learner_state
     from trail.networks import actor_critic_from_config
     from trail.rundir import RunDir
@@ -54,8 +54,7 @@ def export(args: argparse.Namespace) -> Path:
     extra = {"task": config.env.task, "config_digest": config_digest(config), "checkpoint": str(file),
              "learner_step": checkpoint_step(file.parent), "method": config.learner.method}  # fmt: skip
     if inputs is not None:  # a user env: what its observation becomes inside
-        extra["trail_observations"] = {key: {"shape": list(sub.shape), "dtype": str(sub.dtype)}
-                                       for key, sub in env_space.spaces.items()}  # fmt: skip
+        extra["trail_observations"] = describe(env_space)
         extra["image_size"] = config.env.image_size
     return write_export(module, space, Path(args.out), extra)
 
