@@ -3,7 +3,8 @@
 Each checkpoint is a directory ``checkpoints/step-<learner step>/`` holding ``learner.pt``, when the replay
 is saved with it ``replay.npz``, and ``manifest.json`` (written last: each file's size and SHA-256, and when
 the save began). It is written under a temporary name, fsynced and renamed, so a crash mid-save leaves the
-previous checkpoints and a ``.step-*.tmp-<pid>`` that `sweep_stale` removes; only the newest ``keep`` are kept.
+previous checkpoints and a ``.step-*.tmp-<pid>`` that `sweep_stale` removes; only the newest ``keep`` are kept, and
+one pruned is first renamed ``.step-*.old-<pid>``, so a crash mid-prune never leaves a half-deleted ``step-<n>``.
 A resume takes `newest_good_checkpoint`: the newest whose files still match their manifest.
 """
 
@@ -224,8 +225,17 @@ def _save(directory: Path, final: Path, state: dict[str, Any], replay: Any, keep
         shutil.rmtree(staging, ignore_errors=True)
         raise
     for old in list_checkpoints(directory)[:-keep] if keep > 0 else []:
-        shutil.rmtree(old, ignore_errors=True)
+        _remove(old)
     return final
+
+
+def _remove(checkpoint: Path) -> None:
+    """Delete a checkpoint directory so that a kill at any point leaves it whole or out of the listing: rmtree
+    deletes file by file, and a kill midway would leave a ``step-<n>`` holding learner.pt but not its replay."""
+    retired = checkpoint.with_name(f".{checkpoint.name}.old-{os.getpid()}")
+    shutil.rmtree(retired, ignore_errors=True)  # rename cannot replace a directory that is not empty
+    checkpoint.rename(retired)  # atomic; `sweep_stale` finishes the removal if this process dies before rmtree does
+    shutil.rmtree(retired, ignore_errors=True)
 
 
 def resolve_checkpoint(path: str | Path) -> Path:

@@ -46,7 +46,9 @@ def _finish(*args: str, timeout: float = 400) -> subprocess.CompletedProcess:
 
 
 def _staging(run: Path) -> list[Path]:
-    return sorted((run / "checkpoints").glob(".step-*.tmp-*")) if (run / "checkpoints").is_dir() else []
+    """A checkpoint writer's staging directories and those it was retiring (a checkpoint pruned or replaced)."""
+    folder = run / "checkpoints"
+    return sorted([*folder.glob(".step-*.tmp-*"), *folder.glob(".step-*.old-*")]) if folder.is_dir() else []
 
 
 def test_a_sigkilled_learner_resumes_and_no_step_is_counted_twice(tmp_path):
@@ -108,7 +110,7 @@ def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(t
 
         try:
             wait_for(writing, process, "a checkpoint being written", timeout=300)
-            time.sleep(chance.uniform(0.0, 0.05))  # somewhere inside the write (learner.pt, replay.npz, manifest)
+            time.sleep(chance.uniform(0.0, 0.05))  # somewhere inside the save (its files, the renames, the pruning)
             learner = _pids(run)["learner"]
             os.kill(learner, signal.SIGKILL)
             killed.add(learner)
@@ -119,7 +121,7 @@ def test_kills_during_checkpoint_writes_lose_only_the_checkpoint_being_written(t
         assert process.returncode == 1, output
         for checkpoint in list_checkpoints(run / "checkpoints"):
             assert verify_checkpoint(checkpoint) is None  # a kill never leaves a half-written step-<n>
-    stale = _staging(run)  # the last kill's staging directory, unless the write had just finished
+    stale = _staging(run)  # the last kill's staging or retired directory, unless the save had just finished
     assert kills == 4
     # The four kills land wherever the learner's speed puts them (past step 200 on a fast machine): finish at
     # least 50 steps past the newest checkpoint they left, not at a fixed step.

@@ -8,11 +8,13 @@ import pickle
 import shutil
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 import torch
 
 from tests.learner.setups import small_config
+from tests.replay.tables import make_replay
 from trail.learner.checkpoint import (
     MANIFEST_FILE,
     CheckpointError,
@@ -69,6 +71,33 @@ def test_checkpoints_are_pruned_to_the_last_k_and_a_same_step_save_replaces(tmp_
     (tmp_path / "step-abc").mkdir()  # not one of ours, even holding a learner.pt
     (tmp_path / "step-abc" / "learner.pt").write_bytes(b"")
     assert [p.name for p in list_checkpoints(tmp_path)] == ["step-000000030", "step-000000040"]
+
+
+class _Killed(BaseException):
+    """What a SIGKILL midway through a removal looks like to the files: the rest never happens."""
+
+
+def test_a_kill_midway_through_pruning_leaves_every_listed_checkpoint_whole(tmp_path, monkeypatch):
+    replay = make_replay()
+    for step in (10, 20):
+        save_checkpoint(tmp_path, {"learner": {"steps": step}}, replay, keep=2)
+    delete = shutil.rmtree
+
+    def killed_after_the_replay(path, ignore_errors=False):  # rmtree removes file by file; die after the first
+        if (Path(path) / "replay.npz").exists():
+            (Path(path) / "replay.npz").unlink()
+            raise _Killed
+        delete(path, ignore_errors=ignore_errors)
+
+    monkeypatch.setattr(shutil, "rmtree", killed_after_the_replay)
+    with pytest.raises(_Killed):
+        save_checkpoint(tmp_path, {"learner": {"steps": 30}}, replay, keep=2)  # pruning step-10 is killed
+    monkeypatch.undo()
+    replay.close()
+    assert [p.name for p in list_checkpoints(tmp_path)] == ["step-000000020", "step-000000030"]
+    assert all(verify_checkpoint(p) is None for p in list_checkpoints(tmp_path))
+    assert [p.name for p in sweep_stale(tmp_path)] == [f".step-000000010.old-{os.getpid()}"]  # its remains
+    assert sorted(os.listdir(tmp_path)) == ["step-000000020", "step-000000030"]
 
 
 def test_truncated_and_non_plain_checkpoints_are_one_line_errors_naming_the_file(tmp_path):
