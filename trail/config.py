@@ -23,6 +23,7 @@ from trail.sections import (
     ReplayConfig,
     RerunConfig,
     Section,
+    TrackingConfig,
 )
 from trail.yamlsize import MAX_VALUES, too_large
 
@@ -38,6 +39,7 @@ class Config(Section):
     eval: EvalConfig = Field(default_factory=EvalConfig)
     launch: LaunchConfig = Field(default_factory=LaunchConfig)
     rerun: RerunConfig = Field(default_factory=RerunConfig)
+    tracking: TrackingConfig = Field(default_factory=TrackingConfig)
 
     @model_validator(mode="before")
     @classmethod

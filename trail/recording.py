@@ -186,25 +186,13 @@ class Recording:
 
     def _log_media(self, relative: str) -> None:
         arrays = media.load_media(self.run_dir, relative)
-        kind = str(arrays.pop("kind", ""))
-        if kind == media.EVAL_EPISODE:
-            frames, scores, rewards = arrays["frames"], arrays.get("scores"), arrays["rewards"]
-            index = arrays["frame_index"]
-            captions = [f"t={t}" + (f" D={scores[t]:.2f}" if scores is not None and len(scores) else "") for t in index]
-            rows = [frames]
-            if "saliency" in arrays:
-                rows.append(saliency_overlay(frames, arrays["saliency"]))
-            self.stream.log(self.path("eval/episode/frames"), _image(montage(rows, captions)))
+        for entity, image in media_images(arrays, relative).items():
+            self.stream.log(self.path(entity), _image(image))
+        if str(arrays.get("kind", "")) == media.EVAL_EPISODE:
+            scores = arrays.get("scores")
             if scores is not None and len(scores):
                 self.stream.log(self.path("eval/episode/d_score"), rr.BarChart(scores.astype(np.float32)))
-            self.stream.log(self.path("eval/episode/reward"), rr.BarChart(rewards.astype(np.float32)))
-        elif kind == media.CONSTRAINT_SETS:
-            for side in ("expert", "agent"):
-                frames, scores = arrays[f"{side}_frames"], arrays[f"{side}_scores"]
-                captions = [f"D={s:.2f}" for s in scores]
-                self.stream.log(self.path(f"constraint/{side}"), _image(montage([frames], captions)))
-        else:
-            raise ValueError(f"media {relative}: unknown kind {kind!r}, expected one of {media.KINDS}")
+            self.stream.log(self.path("eval/episode/reward"), rr.BarChart(arrays["rewards"].astype(np.float32)))
 
 
 MONTAGE_SIDE = 128  # tiles are upscaled to this side so captions stay legible
@@ -227,6 +215,24 @@ def montage(rows: list[np.ndarray], captions: list[str]) -> np.ndarray:
                 cv2.putText(tile, caption, (3, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
         lines.append(np.concatenate(tiles, axis=1) if tiles else np.zeros((MONTAGE_SIDE, 1, 3), np.uint8))
     return np.ascontiguousarray(np.concatenate(lines, axis=0))
+
+
+def media_images(arrays: dict[str, np.ndarray], relative: str) -> dict[str, np.ndarray]:
+    """The images of a media file's arrays (`media.load_media`), by entity path: an evaluation episode's frames
+    captioned with D(s) over their saliency, or each constraining set's frames with their scores."""
+    kind = str(arrays.get("kind", ""))
+    if kind == media.EVAL_EPISODE:
+        frames, scores, index = arrays["frames"], arrays.get("scores"), arrays["frame_index"]
+        captions = [f"t={t}" + (f" D={scores[t]:.2f}" if scores is not None and len(scores) else "") for t in index]
+        rows = [frames]
+        if "saliency" in arrays:
+            rows.append(saliency_overlay(frames, arrays["saliency"]))
+        return {"eval/episode/frames": montage(rows, captions)}
+    if kind == media.CONSTRAINT_SETS:
+        sides = {side: (arrays[f"{side}_frames"], arrays[f"{side}_scores"]) for side in ("expert", "agent")}
+        return {f"constraint/{side}": montage([frames], [f"D={s:.2f}" for s in scores])
+                for side, (frames, scores) in sides.items()}  # fmt: skip
+    raise ValueError(f"media {relative}: unknown kind {kind!r}, expected one of {media.KINDS}")
 
 
 def saliency_overlay(frames: np.ndarray, saliency: np.ndarray) -> np.ndarray:

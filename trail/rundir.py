@@ -24,7 +24,7 @@ from trail.errors import first_line
 LOCK_FILE = ".lock"
 # What a run writes (the Rerun recording and its media included); --force removes these and nothing else.
 _OWNED = ("config.yaml", "metrics.jsonl", "metrics.superseded.jsonl", "processes.json", "run.json", "checkpoints",
-          "logs", "recording.rrd", "media")  # fmt: skip
+          "logs", "recording.rrd", "media", "tracking.json", "tensorboard", "mlflow", "wandb")  # fmt: skip
 
 
 class RunDirError(ValueError):
@@ -44,7 +44,8 @@ class RunDirLock:
             self.fd = -1
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
+    """Write `text` to `path` through a temporary and a rename: a reader never sees half of it."""
     temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         temporary.write_text(text)
@@ -146,7 +147,7 @@ class RunDir:
             raise RunDirError(f"cannot create run directory {self.path}: {error.strerror}") from None
 
     def write_config(self, config: Config) -> None:
-        _write_atomic(self.config_file, config_to_yaml(config))
+        write_atomic(self.config_file, config_to_yaml(config))
 
     def read_config(self, overrides: list[str] | tuple[str, ...] = ()) -> Config:
         if not self.config_file.is_file():
@@ -154,7 +155,7 @@ class RunDir:
         return load_config(self.config_file, overrides)
 
     def write_processes(self, pids: dict[str, int]) -> None:
-        _write_atomic(self.processes_file, json.dumps(pids, indent=1) + "\n")
+        write_atomic(self.processes_file, json.dumps(pids, indent=1) + "\n")
 
     def read_state(self) -> dict[str, Any]:
         """run.json ({} before the first launch); a torn or foreign one is a one-line `RunDirError`."""
@@ -173,7 +174,7 @@ class RunDir:
         return state
 
     def write_state(self, state: dict[str, Any]) -> None:
-        _write_atomic(self.state_file, json.dumps(state, indent=1) + "\n")
+        write_atomic(self.state_file, json.dumps(state, indent=1) + "\n")
 
     def demo_paths(self) -> DemoPaths:
         demos = self.read_state().get("demos")

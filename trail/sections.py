@@ -344,3 +344,20 @@ class RerunConfig(Section):
         if value not in ("off", "spawn") and not (value.startswith("connect=") and len(value) > len("connect=")):
             raise ValueError(f"rerun.stream = {value!r}: expected off, spawn or connect=HOST:PORT")
         return value
+
+
+class TrackingConfig(Section):
+    """Where the run's metrics also go beside metrics.jsonl (docs/tracking.md): the launcher forwards its rows."""
+
+    tensorboard: bool = False  # true: event files under <run dir>/tensorboard
+    mlflow: str | None = None  # a tracking URI (http://HOST:PORT, sqlite:///FILE), or "local": <run dir>/mlflow
+    wandb: Literal["offline", "online"] | None = None  # offline: files under <run dir>/wandb, for `wandb sync`
+    project: str = Field(default="trail", min_length=1)  # the MLflow experiment and the W&B project
+
+    @field_validator("mlflow")
+    @classmethod
+    def _mlflow(cls, value: str | None) -> str | None:
+        if value is not None and value != "local" and ":" not in value:
+            raise ValueError(f"tracking.mlflow = {value!r}: expected local or a tracking URI "
+                             "(http://HOST:PORT, sqlite:///FILE, databricks)")  # fmt: skip
+        return value

@@ -22,6 +22,7 @@ DOCS = {
     "trail-experiment": "docs/experiments.md",
     "trail-teleop": "docs/teleop.md",
     "trail-export": "docs/own-task.md",
+    "trail-track": "docs/tracking.md",
 }
 
 

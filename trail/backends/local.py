@@ -60,6 +60,7 @@ class LocalLauncher(Supervisor):
         self.replay: Any = None
         self.params: Any = None
         self.recorder: Any = None
+        self.tracking: Any = None
 
     # ---- processes --------------------------------------------------------------------------------------
     def _start(self, name: str, target: Any, args: tuple) -> None:
@@ -107,7 +108,7 @@ class LocalLauncher(Supervisor):
                 self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")
             return
         self._kill_all()
-        self.recorder = None  # exit at once: the recording keeps what it has logged so far
+        self.recorder = self.tracking = None  # exit at once: the recording and trackers keep what they were sent
         self._release()
         os._exit(130)
 
@@ -117,6 +118,9 @@ class LocalLauncher(Supervisor):
                 child.process.kill()
 
     def _release(self) -> None:
+        if self.tracking is not None:
+            self.tracking.close(self._complete())
+            self.tracking = None
         for resource in (self.recorder, self.replay, self.params):
             if resource is not None:
                 resource.close()
@@ -135,7 +139,7 @@ class LocalLauncher(Supervisor):
                 seed=cfg.learner.seed, rate_limit_batch=cfg.learner.batch_size, rate_limit_chunk=cfg.actor.chunk_size,
             )  # fmt: skip
             self.params = SharedParameters.create(ActingNetworks(cfg, *spaces).bundle())
-            self.recorder = self._recorder()
+            self.recorder, self.tracking = self._recorder(), self._tracking()
             return self.supervise(spaces)
         finally:
             self._kill_all()

@@ -85,6 +85,7 @@ class RayLauncher(Supervisor):
         self.interrupts = 0
         self.replay_owner = self.group = self.flags = self.stop = None
         self.recorder: Any = None
+        self.tracking: Any = None
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self.interrupts += 1
@@ -120,7 +121,7 @@ class RayLauncher(Supervisor):
             self.flags = Flags.options(**beside).remote()
             self.stop, self.done, self.actors_stopped = (RayEvent(self.flags, n) for n in ("stop", "done", "drained"))
             self.params = RayParametersHandle(ParameterServer.options(**beside).remote())
-            self.recorder = self._recorder()
+            self.recorder, self.tracking = self._recorder(), self._tracking()
             return self.supervise(spaces)
         finally:
             self._release()
@@ -305,6 +306,9 @@ class RayLauncher(Supervisor):
         return code
 
     def _release(self) -> None:
+        if self.tracking is not None:
+            self.tracking.close(self._complete())
+            self.tracking = None
         if self.recorder is not None:
             self.recorder.close()
             self.recorder = None

@@ -193,6 +193,18 @@ class Supervisor(abc.ABC):
         rerun = self.config.rerun
         return RunRecorder(self.run.path, rerun.stream, max_rows_per_second=rerun.max_rows_per_second).start()
 
+    def _tracking(self) -> Any:
+        """The forwarder of metrics.jsonl to the trackers the config chooses (None when it chooses none)."""
+        from trail.tracking.forwarder import TrackingForwarder, chosen
+
+        if not chosen(self.config.tracking):
+            return None
+        return TrackingForwarder(self.run.path, self.config, self._say).start()
+
+    def _complete(self) -> bool:
+        """Whether the run ended by its budget or target (what a tracker's run is closed as)."""
+        return bool(self.state.get("end", {}).get("complete"))
+
     def _resumed_step(self) -> int:
         from trail.learner.checkpoint import checkpoint_step
 

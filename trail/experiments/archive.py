@@ -28,10 +28,10 @@ FORMAT = 1
 RUNS = "runs"
 # Config keys that do not change what a run measures: its wall-clock safety (the budget is learner steps, and a
 # run the safety stops is incomplete), where its demonstration datasets sit (replay.demo_* and env decide what
-# they hold), and the Rerun recording (what is drawn, not what is learnt).
+# they hold), and the Rerun recording and the trackers (what is drawn or copied, not what is learnt).
 _UNMEASURED = {("launch", "max_wall_seconds"), ("launch", "start_seconds"), ("replay", "demos"),
                ("replay", "holdout_demos")}  # fmt: skip
-_UNMEASURED_SECTIONS = {"rerun"}
+_UNMEASURED_SECTIONS = {"rerun", "tracking"}
 # Bumped when TRAIL's constraining sets change meaning under an unchanged config (2: issue 40's paired random-policy
 # sets, early frames out of D's ordinary rows), so a TRAIL record made before is not taken for a run of now.
 TRAIL_SETS_VERSION = 2

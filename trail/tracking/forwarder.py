@@ -1,0 +1,247 @@
+"""Send a run's metrics.jsonl to the trackers its config chooses, live from the launcher or afterwards.
+
+One writer per run, whatever the backend: roles only append rows to metrics.jsonl, which stays the record, and
+a `TrackingForwarder` thread in the launcher follows it, so actors on other nodes need no tracker client and a
+tracker that is down costs no data. ``<run dir>/tracking.json`` keeps, per tracker, what it writes to, its run's
+id and the time of the last row it was sent of each series; a resume, or ``trail-track``, continues the same
+tracker run from there. A resume that rewound rows a tracker had been sent makes TensorBoard purge them.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from trail.errors import first_line
+from trail.metrics import MetricsFollower, read_metrics
+from trail.sections import TrackingConfig
+from trail.tracking.points import Point, point_of
+
+log = logging.getLogger(__name__)
+STATE_FILE = "tracking.json"
+CURVES_FILE = "curves.png"  # under <run dir>/tracking/: the run's evaluation success, drawn as trail-plot does
+POLL_SECONDS = 2.0
+TRACKERS = ("tensorboard", "mlflow", "wandb")
+EXTRAS = {"tensorboard": "tensorboard", "mlflow": "mlflow", "wandb": "wandb"}  # the pip extra of each
+
+
+class Tracker(Protocol):
+    name: str
+    target: str  # where it writes: a directory, a tracking URI, a W&B mode
+
+    def send(self, points: list[Point]) -> None: ...
+    def image(self, point: Point, name: str, image: np.ndarray) -> None: ...
+    def artifact(self, path: Path, step: int) -> None: ...
+    def flush(self) -> None: ...
+    def state(self) -> dict[str, Any]: ...
+    def close(self, complete: bool) -> None: ...
+
+
+def chosen(tracking: TrackingConfig) -> dict[str, str]:
+    """The trackers a run's ``tracking`` section chooses, each with its target."""
+    targets = {"tensorboard": "tensorboard" if tracking.tensorboard else None, "mlflow": tracking.mlflow,
+               "wandb": tracking.wandb}  # fmt: skip
+    return {name: target for name, target in targets.items() if target}
+
+
+def open_tracker(name: str, target: str, run_dir: Path, config: dict[str, Any], project: str,
+                 previous: dict[str, Any] | None, purge: dict[str, int]) -> Tracker:  # fmt: skip
+    """A tracker of `name` continuing `previous` (its tracking.json entry) or starting a run of its own."""
+    if name == "tensorboard":
+        from trail.tracking.tensorboard import TensorBoardTracker
+
+        return TensorBoardTracker(run_dir, config, previous, purge)
+    if name == "mlflow":
+        from trail.tracking.mlflow import MlflowTracker
+
+        return MlflowTracker(run_dir, config, target, project, previous)
+    if name == "wandb":
+        from trail.tracking.wandb import WandbTracker
+
+        return WandbTracker(run_dir, config, target, project, previous)
+    raise ValueError(f"tracker {name!r}: expected one of {', '.join(TRACKERS)}")
+
+
+def read_state(run_dir: Path) -> dict[str, Any]:
+    """tracking.json's trackers (empty for a run that has none, or a file that cannot be read)."""
+    try:
+        state = json.loads((Path(run_dir) / STATE_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    return state if isinstance(state, dict) else {}
+
+
+def _unavailable(name: str, error: BaseException) -> str:
+    if isinstance(error, ImportError):
+        cause = f"its package is not installed (pip install -c requirements/constraints.txt -e '.[{EXTRAS[name]}]')"
+    else:
+        cause = f"it cannot be reached or opened ({first_line(error)})"
+    return f"tracking: {name} is off for this run: {cause}; metrics.jsonl keeps every row for trail-track"
+
+
+class Sender:
+    """Sends the rows of one run to its trackers, each from the last row it was sent of each series."""
+
+    def __init__(self, run_dir: str | Path, config: dict[str, Any], targets: dict[str, str], project: str,
+                 say: Callable[[str], None]) -> None:  # fmt: skip
+        from trail.rundir import RunDir
+
+        self.run = RunDir(Path(run_dir))
+        self.say, self.state = say, read_state(self.run.path)
+        self.trackers: dict[str, Tracker] = {}
+        self.sent: dict[str, dict[str, float]] = {}
+        self.last_step = 0
+        points = [point for point in map(point_of, read_metrics(self.run.metrics_file)) if point is not None]
+        for name, target in targets.items():
+            previous = self.state.get(name)
+            if not isinstance(previous, dict) or previous.get("target") != target:
+                previous = None  # another target is another tracker run, sent every row
+            sent = {k: float(v) for k, v in (previous or {}).get("sent", {}).items() if isinstance(v, int | float)}
+            purge = rewound(points, sent)
+            try:
+                self.trackers[name] = open_tracker(name, target, self.run.path, config, project, previous, purge)
+            except Exception as error:  # a tracker's failures are its own: the run goes on without it
+                self.say(_unavailable(name, error))
+                continue
+            self.sent[name] = sent
+            self.state[name] = {"target": target, **self.trackers[name].state(), "sent": sent}
+        self._save()
+
+    def send(self, rows: Iterable[dict[str, Any]]) -> int:
+        """Send each tracker the rows it has not been sent; returns the most any tracker took."""
+        points = [point for point in map(point_of, rows) if point is not None]
+        if not points:
+            return 0
+        most = 0
+        self.last_step = max([self.last_step, *(p.step for p in points if p.step_key == "learner_step")])
+        for name, tracker in list(self.trackers.items()):
+            sent = self.sent[name]
+            new = [point for point in points if point.time > sent.get(point.series, -math.inf)]
+            try:
+                tracker.send(new)
+                for point in new:
+                    if point.media is not None:
+                        self._media(tracker, point)
+                tracker.flush()
+            except Exception as error:
+                self._drop(name, error)
+                continue
+            for point in new:
+                sent[point.series] = max(sent.get(point.series, -math.inf), point.time)
+            most = max(most, len(new))
+        self._save()
+        return most
+
+    def _media(self, tracker: Tracker, point: Point) -> None:
+        from trail.media import load_media
+        from trail.recording import media_images
+
+        try:
+            images = media_images(load_media(self.run.path, point.media or ""), point.media or "")
+        except (OSError, ValueError, KeyError) as error:  # a media file gone or damaged: the scalars still go
+            log.warning("tracking skipped media %s: %s", point.media, error)
+            return
+        for entity, image in images.items():
+            tracker.image(point, entity.replace("/", "_"), image)
+
+    def _drop(self, name: str, error: BaseException) -> None:
+        rest = f"trail-track {self.run.path} --to {name} sends the rest"
+        self.say(f"tracking: {name} failed ({first_line(error)}): it is sent no more rows "
+                 f"in this run; metrics.jsonl keeps them ({rest})")  # fmt: skip
+        self.trackers.pop(name)
+
+    def finish(self, complete: bool) -> None:
+        """The run's curves as an artifact, then each tracker closed (finished, or killed when incomplete)."""
+        curves = self._curves()
+        for name, tracker in list(self.trackers.items()):
+            try:
+                if curves is not None:
+                    tracker.artifact(curves, self.last_step)
+                tracker.close(complete)
+            except Exception as error:
+                self._drop(name, error)
+        self.trackers.clear()
+        self._save()
+
+    def _curves(self) -> Path | None:
+        from trail.plotting import PlotError, load_curve, plot_curves
+        from trail.rundir import RunDirError
+
+        try:
+            curve = load_curve(self.run.path, "eval_success")
+            out = self.run.path / "tracking" / CURVES_FILE
+            out.parent.mkdir(exist_ok=True)
+            plot_curves([curve], out, metric="eval_success")
+        except (PlotError, RunDirError, OSError, ValueError) as error:  # no evaluation yet: no curves
+            log.info("tracking: no curves PNG: %s", error)
+            return None
+        return out
+
+    def _save(self) -> None:
+        from trail.rundir import write_atomic
+
+        for name, tracker in self.trackers.items():
+            self.state[name] = {"target": tracker.target, **tracker.state(), "sent": self.sent[name]}
+        write_atomic(self.run.path / STATE_FILE, json.dumps(self.state, indent=1, sort_keys=True) + "\n")
+
+
+def rewound(points: list[Point], sent: dict[str, float]) -> dict[str, int]:
+    """Per series whose last row sent is no longer in the file (a resume moved it to metrics.superseded.jsonl):
+    the first step after those of its rows still there that were sent, from which the points sent are stale.
+
+    Rows a resumed run writes come after every row sent before it (their times are later), so the rows of a series
+    at or before its time in `sent` are exactly those that were sent and kept."""
+    kept: dict[str, list[Point]] = {series: [] for series in sent}
+    for point in points:
+        if point.series in sent and point.time <= sent[point.series]:
+            kept[point.series].append(point)
+    return {series: max((p.step for p in old), default=-1) + 1 for series, old in kept.items()
+            if not any(p.time == sent[series] for p in old)}  # fmt: skip
+
+
+class TrackingForwarder:
+    """Follows a run's metrics.jsonl in a thread and sends each new row to the run's trackers."""
+
+    def __init__(self, run_dir: str | Path, config: Any, say: Callable[[str], None],
+                 poll_seconds: float = POLL_SECONDS) -> None:  # fmt: skip
+        self.run_dir, self.config, self.say, self.poll_seconds = Path(run_dir), config, say, poll_seconds
+        self.follower = MetricsFollower(self.run_dir / "metrics.jsonl")
+        self.sender: Sender | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="tracking-forwarder", daemon=True)
+
+    def start(self) -> TrackingForwarder:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        # Opened here, not in the launcher's thread: a tracker server that is slow to answer never holds up the run.
+        tracking = self.config.tracking
+        try:
+            self.sender = Sender(self.run_dir, self.config.model_dump(mode="json"), chosen(tracking),
+                                 tracking.project, self.say)  # fmt: skip
+            while True:
+                self.sender.send(self.follower.new_rows())
+                if self._stop.wait(self.poll_seconds):
+                    return
+        except Exception as error:  # never the run's end: metrics.jsonl has every row for trail-track
+            self.say(f"tracking stopped: {first_line(error)}")
+            self.sender = None
+
+    def close(self, complete: bool = False) -> None:
+        """Send what is left and close the trackers (again: nothing)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        if self.sender is not None:
+            self.sender.send(self.follower.new_rows())
+            self.sender.finish(complete)
