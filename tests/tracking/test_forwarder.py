@@ -33,6 +33,15 @@ def _send(run: Path, targets: dict[str, str], complete: bool = True) -> tuple[Se
     return sender, said
 
 
+def _started(run: Path, name: str, target: str) -> dict:
+    """A synthetic run sent to one tracker and left incomplete, as a run stopped before its end; its tracking.json
+    entry (the tracker run's id)."""
+    synthetic_run(run)
+    _, said = _send(run, {name: target}, complete=False)
+    assert said == []
+    return read_state(run)[name]
+
+
 def _scalars(run: Path, series: str, tag: str) -> list[tuple[int, float]]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -92,10 +101,7 @@ def test_mlflow_finds_each_scalar_at_its_series_step_and_a_resume_continues_the_
     pytest.importorskip("mlflow", reason=reason("mlflow"))
     from mlflow.tracking import MlflowClient
 
-    synthetic_run(tmp_path)
-    _, said = _send(tmp_path, {"mlflow": "local"}, complete=False)
-    assert said == []
-    run_id = read_state(tmp_path)["mlflow"]["run_id"]
+    run_id = _started(tmp_path, "mlflow", "local")["run_id"]
     client = MlflowClient(tracking_uri=f"sqlite:///{tmp_path / 'mlflow' / 'mlflow.db'}")
 
     def history(key: str) -> list[tuple[int, float]]:
@@ -125,10 +131,7 @@ def test_wandb_offline_holds_each_scalar_at_its_series_step_and_a_resume_continu
     pytest.importorskip("wandb", reason=reason("wandb"))
     from tests.tracking.wandb_records import config, history
 
-    synthetic_run(tmp_path)
-    _, said = _send(tmp_path, {"wandb": "offline"}, complete=False)
-    assert said == []
-    run_id = read_state(tmp_path)["wandb"]["id"]
+    run_id = _started(tmp_path, "wandb", "offline")["id"]
     [first] = list((tmp_path / "wandb").glob(f"offline-run-*-{run_id}/run-{run_id}.wandb"))
     rows = history(first)
     learner = [(r["learner/learner_step"], r["learner/critic_loss"]) for r in rows if "learner/critic_loss" in r]
