@@ -28,8 +28,7 @@ log = logging.getLogger(__name__)
 STATE_FILE = "tracking.json"
 CURVES_FILE = "curves.png"  # under <run dir>/tracking/: the run's evaluation success, drawn as trail-plot does
 POLL_SECONDS = 2.0
-TRACKERS = ("tensorboard", "mlflow", "wandb")
-EXTRAS = {"tensorboard": "tensorboard", "mlflow": "mlflow", "wandb": "wandb"}  # the pip extra of each
+TRACKERS = ("tensorboard", "mlflow", "wandb")  # each also the name of its pip extra
 
 
 class Tracker(Protocol):
@@ -80,7 +79,7 @@ def read_state(run_dir: Path) -> dict[str, Any]:
 
 def _unavailable(name: str, error: BaseException) -> str:
     if isinstance(error, ImportError):
-        cause = f"its package is not installed (pip install -c requirements/constraints.txt -e '.[{EXTRAS[name]}]')"
+        cause = f"its package is not installed (pip install -c requirements/constraints.txt -e '.[{name}]')"
     else:
         cause = f"it cannot be reached or opened ({first_line(error)})"
     return f"tracking: {name} is off for this run: {cause}; metrics.jsonl keeps every row for trail-track"
@@ -111,7 +110,6 @@ class Sender:
                 self.say(_unavailable(name, error))
                 continue
             self.sent[name] = sent
-            self.state[name] = {"target": target, **self.trackers[name].state(), "sent": sent}
         self._save()
 
     def send(self, rows: Iterable[dict[str, Any]]) -> int:
@@ -143,8 +141,9 @@ class Sender:
         from trail.media import load_media
         from trail.recording import media_images
 
+        relative = str(point.media)
         try:
-            images = media_images(load_media(self.run.path, point.media or ""), point.media or "")
+            images = media_images(load_media(self.run.path, relative), relative)
         except (OSError, ValueError, KeyError) as error:  # a media file gone or damaged: the scalars still go
             log.warning("tracking skipped media %s: %s", point.media, error)
             return
