@@ -193,3 +193,15 @@ def test_rerun_stream_is_validated_at_the_edge():
     assert load_config(None, ["rerun.stream=connect=10.0.0.1:9876"]).rerun.stream == "connect=10.0.0.1:9876"
     with pytest.raises(ConfigError, match=r"rerun\.stream = 'bogus': expected off, spawn or connect=HOST:PORT"):
         load_config(None, ["rerun.stream=bogus"])
+
+
+def test_the_trackers_are_validated_at_the_edge():
+    tracking = load_config(None, ["tracking.tensorboard=true", "tracking.mlflow=http://127.0.0.1:5000",
+                                  "tracking.wandb=offline"]).tracking  # fmt: skip
+    assert (tracking.tensorboard, tracking.mlflow, tracking.wandb, tracking.project) == (
+        True, "http://127.0.0.1:5000", "offline", "trail")  # fmt: skip
+    assert load_config(None).tracking.mlflow is None  # off unless chosen
+    with pytest.raises(ConfigError, match=r"tracking\.mlflow = 'nowhere': expected local or a tracking URI"):
+        load_config(None, ["tracking.mlflow=nowhere"])
+    with pytest.raises(ConfigError, match=r"tracking\.wandb"):
+        load_config(None, ["tracking.wandb=cloud"])

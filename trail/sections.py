@@ -357,7 +357,13 @@ class TrackingConfig(Section):
     @field_validator("mlflow")
     @classmethod
     def _mlflow(cls, value: str | None) -> str | None:
-        if value is not None and value != "local" and ":" not in value:
-            raise ValueError(f"tracking.mlflow = {value!r}: expected local or a tracking URI "
-                             "(http://HOST:PORT, sqlite:///FILE, databricks)")  # fmt: skip
+        if value is not None and (problem := mlflow_target_problem(value)):
+            raise ValueError(f"tracking.mlflow = {value!r}: {problem}")
         return value
+
+
+def mlflow_target_problem(value: str) -> str | None:
+    """What is wrong with an MLflow target (tracking.mlflow, trail-track --uri), or None."""
+    if value == "local" or ":" in value:
+        return None
+    return "expected local or a tracking URI (http://HOST:PORT, sqlite:///FILE, databricks)"

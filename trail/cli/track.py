@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from trail.cli.common import Parser, UsageError
+from trail.sections import mlflow_target_problem
 
 PROG = "trail-track"
 
@@ -90,8 +91,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f"--uri {args.uri}: only --to mlflow takes a tracking URI")
         if args.mode is not None and args.to != "wandb":
             raise UsageError(f"--mode {args.mode}: only --to wandb takes a mode")
-        if args.uri is not None and args.uri != "local" and ":" not in args.uri:
-            raise UsageError(f"--uri {args.uri!r}: expected local or a tracking URI (http://HOST:PORT, sqlite:///FILE)")
+        if args.uri is not None and (problem := mlflow_target_problem(args.uri)):
+            raise UsageError(f"--uri {args.uri!r}: {problem}")
         runs = [run for given in args.dirs for run in run_dirs(Path(given))]
     except UsageError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
