@@ -3,6 +3,7 @@ line with exit code 2, a run a live launcher holds is refused."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -15,6 +16,7 @@ from trail.synthetic import synthetic_run
 from trail.tracking.forwarder import read_state
 
 ROOT = Path(__file__).resolve().parents[2]
+ARCHIVE = ROOT / "results" / "diagnostic_remedies"
 
 
 def _run(path: Path) -> Path:
@@ -55,9 +57,32 @@ def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys, arguments, expe
 def test_what_is_not_a_run_is_named_with_what_was_expected(tmp_path, capsys):
     assert main([str(tmp_path / "missing"), "--to", "tensorboard"]) == 2
     assert "no such directory (expected a run directory or an experiment directory)" in capsys.readouterr().err
-    assert main([str(ROOT / "results" / "diagnostic_remedies"), "--to", "tensorboard"]) == 2
-    assert "is an experiment archive: it keeps runs' summaries, not their metrics.jsonl" in capsys.readouterr().err
-    assert not (ROOT / "results" / "diagnostic_remedies" / "tracking.json").exists()
+    assert main([str(ARCHIVE), "--to", "tensorboard"]) == 2
+    assert "is an experiment archive: expected --out DIR" in capsys.readouterr().err
+    assert main([str(_run(tmp_path / "run")), "--to", "tensorboard", "--out", str(tmp_path / "o")]) == 2
+    assert "--out " in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_an_archive_s_records_go_to_their_own_directories_under_out_and_the_archive_is_untouched(tmp_path, capsys):
+    pytest.importorskip("tensorboard", reason=reason("tensorboard"))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from trail.experiments.archive import record_from_json
+
+    before = sorted((p.relative_to(ARCHIVE), p.stat().st_mtime_ns) for p in ARCHIVE.rglob("*"))
+    records = sorted((ARCHIVE / "runs").rglob("seed*.json"))
+    assert main([str(ARCHIVE), "--to", "tensorboard", "--out", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == len(records) == 12 and all("a new tracker run" in line for line in lines)
+    record = record_from_json(json.loads(records[0].read_text()), records[0])
+    events = EventAccumulator(str(tmp_path / record.task / record.method / f"seed{record.seed}" / "tensorboard" /
+                                  "evaluator"), size_guidance={"scalars": 0})  # fmt: skip
+    events.Reload()
+    expected = [(e["learner_step"], e["eval_success"]) for e in record.summary.evaluations]
+    assert [(e.step, pytest.approx(e.value)) for e in events.Scalars("evaluator/eval_success")] == expected
+    assert sorted((p.relative_to(ARCHIVE), p.stat().st_mtime_ns) for p in ARCHIVE.rglob("*")) == before
+    assert main([str(ARCHIVE), "--to", "tensorboard", "--out", str(tmp_path)]) == 0
+    assert all("nothing new" in line for line in capsys.readouterr().out.strip().splitlines())
 
 
 def test_a_run_a_live_launcher_holds_is_refused_and_left_as_it_was(tmp_path, capsys):

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from trail.tracking.points import Point, flat_config
+from trail.tracking.points import Point, flat_config, run_name
 
 DIRECTORY = "mlflow"
 _BATCH = {"metrics": 1000, "params": 100}  # MLflow's limits per log_batch request
@@ -51,7 +51,7 @@ class MlflowTracker:
         experiment_id = (experiment.experiment_id if experiment is not None
                          else self.client.create_experiment(project, artifact_location=artifacts))  # fmt: skip
         tags = {"trail.run_dir": str(run_dir), "trail.task": str(config.get("env", {}).get("task"))}
-        self.run_id = self.client.create_run(experiment_id, run_name=Path(run_dir).name, tags=tags).info.run_id
+        self.run_id = self.client.create_run(experiment_id, run_name=run_name(run_dir), tags=tags).info.run_id
         params = [Param(key, str(value)[:_PARAM_CHARS]) for key, value in flat_config(config).items()]
         for start in range(0, len(params), _BATCH["params"]):
             self.client.log_batch(self.run_id, params=params[start : start + _BATCH["params"]])

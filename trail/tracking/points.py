@@ -7,6 +7,8 @@ own x-axis: the learner step for the learner and the evaluator, that actor's env
 from __future__ import annotations
 
 import dataclasses
+import os
+from pathlib import Path
 from typing import Any
 
 STEP_KEYS = {"learner": "learner_step", "evaluator": "learner_step", "actor": "actor_steps"}
@@ -65,3 +67,11 @@ def flat_config(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def _number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def run_name(run_dir: str | Path) -> str:
+    """A tracker run's name: the run directory relative to the working directory when it is under it
+    (``runs/diagnostic/jaco/reach/gail/seed0``), else its absolute path, so the cells of a matrix differ."""
+    path = Path(run_dir).absolute()
+    relative = os.path.relpath(path)
+    return path.as_posix() if relative.startswith("..") else Path(relative).as_posix()

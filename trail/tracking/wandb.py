@@ -15,7 +15,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from trail.tracking.points import Point
+from trail.tracking.points import Point, run_name
 
 DIRECTORY = "wandb"
 
@@ -44,7 +44,7 @@ class WandbTracker:
         run_id = str(previous["id"]) if previous is not None and previous.get("id") else None  # None: W&B makes one
         # console off: W&B would otherwise capture the launcher's own stdout and stderr
         settings = wandb.Settings(console="off", silent=True, x_disable_stats=True, init_timeout=60)
-        self.run = wandb.init(project=project, name=Path(run_dir).name, id=run_id, resume="allow", mode=mode,
+        self.run = wandb.init(project=project, name=run_name(run_dir), id=run_id, resume="allow", mode=mode,
                               dir=str(run_dir), config=config, settings=settings, reinit="create_new")  # fmt: skip
         self.defined: set[str] = set()
 
