@@ -27,8 +27,9 @@ def _expected(run: Path, role: str, key: str, step: str) -> list[tuple[int, floa
 
 def _send(run: Path, targets: dict[str, str], complete: bool = True) -> tuple[Sender, list[str]]:
     said: list[str] = []
-    sender = Sender(run, CONFIG, targets, "trail-tests", said.append)
-    sender.send(read_metrics(run / "metrics.jsonl"))
+    rows = read_metrics(run / "metrics.jsonl")
+    sender = Sender(run, CONFIG, targets, "trail-tests", said.append, rows)
+    sender.send(rows)
     sender.finish(complete)
     return sender, said
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from trail.cli.common import Parser, UsageError
-from trail.sections import mlflow_target_problem
+from trail.sections import TrackingConfig, mlflow_target_problem
 
 PROG = "trail-track"
 
@@ -60,22 +60,22 @@ def run_dirs(given: Path) -> list[Path]:
     return found
 
 
-def _target(args: argparse.Namespace, tracking: object) -> str:
+def _target(args: argparse.Namespace, tracking: TrackingConfig) -> str:
     if args.to == "tensorboard":
         return "tensorboard"
     if args.to == "mlflow":
-        return args.uri or getattr(tracking, "mlflow", None) or "local"
-    return args.mode or getattr(tracking, "wandb", None) or "offline"
+        return args.uri or tracking.mlflow or "local"
+    return args.mode or tracking.wandb or "offline"
 
 
-def _send(where: Path, config: dict[str, Any], tracking: Any, rows: list[dict[str, Any]], complete: bool,
+def _send(where: Path, config: dict[str, Any], tracking: TrackingConfig, rows: list[dict[str, Any]], complete: bool,
           args: argparse.Namespace) -> str:  # fmt: skip
     """Send `rows` to the tracker of `args` from `where` (its tracking.json); the line that says what went where."""
     from trail.tracking.forwarder import Sender
 
     target = _target(args, tracking)
     said: list[str] = []
-    sender = Sender(where, config, {args.to: target}, args.project or tracking.project, said.append)
+    sender = Sender(where, config, {args.to: target}, args.project or tracking.project, said.append, rows)
     if args.to not in sender.trackers:
         raise RuntimeError(said[-1] if said else f"{args.to} could not be opened")
     continuing = bool(sender.sent[args.to])
@@ -108,7 +108,6 @@ def send_archive(archive: Path, out: Path, args: argparse.Namespace) -> list[str
     from trail.config import ConfigError, load_config
     from trail.experiments.archive import RUNS, record_from_json
     from trail.experiments.spec import build_spec, config_dirs, read_spec_file
-    from trail.sections import TrackingConfig
 
     spec = build_spec(read_spec_file(archive / "experiment.yaml"), config_dirs([archive]))
     cells = {(run.task, run.method.name, run.seed): run for run in spec.runs(out)}

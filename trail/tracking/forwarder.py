@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from trail.errors import first_line
-from trail.metrics import MetricsFollower, read_metrics
+from trail.metrics import MetricsFollower
 from trail.sections import TrackingConfig
 from trail.tracking.points import Point, point_of
 
@@ -89,7 +89,9 @@ class Sender:
     """Sends the rows of one run to its trackers, each from the last row it was sent of each series."""
 
     def __init__(self, run_dir: str | Path, config: dict[str, Any], targets: dict[str, str], project: str,
-                 say: Callable[[str], None]) -> None:  # fmt: skip
+                 say: Callable[[str], None], rows: list[dict[str, Any]]) -> None:  # fmt: skip
+        """`rows`: the run's rows as they are now (its metrics.jsonl, read once by the caller, who sends them
+        next), against which what each tracker was sent before is checked."""
         from trail.rundir import RunDir
 
         self.run = RunDir(Path(run_dir))
@@ -97,7 +99,7 @@ class Sender:
         self.trackers: dict[str, Tracker] = {}
         self.sent: dict[str, dict[str, float]] = {}
         self.last_step = 0
-        points = [point for point in map(point_of, read_metrics(self.run.metrics_file)) if point is not None]
+        points = [point for point in map(point_of, rows) if point is not None]
         for name, target in targets.items():
             previous = self.state.get(name)
             if not isinstance(previous, dict) or previous.get("target") != target:
@@ -224,12 +226,14 @@ class TrackingForwarder:
         # Opened here, not in the launcher's thread: a tracker server that is slow to answer never holds up the run.
         tracking = self.config.tracking
         try:
+            rows = self.follower.new_rows()  # the file so far: read once, for the resume check and to send
             self.sender = Sender(self.run_dir, self.config.model_dump(mode="json"), chosen(tracking),
-                                 tracking.project, self.say)  # fmt: skip
+                                 tracking.project, self.say, rows)  # fmt: skip
             while True:
-                self.sender.send(self.follower.new_rows())
+                self.sender.send(rows)
                 if self._stop.wait(self.poll_seconds):
                     return
+                rows = self.follower.new_rows()
         except Exception as error:  # never the run's end: metrics.jsonl has every row for trail-track
             self.say(f"tracking stopped: {first_line(error)}")
             self.sender = None
