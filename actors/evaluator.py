@@ -29,6 +29,7 @@ from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
 from trail.saliency import discriminator_saliency
 from trail.tasks.replays import LateFrames, late_frames, paired_frames
+from trail.video import VIDEO_FPS
 
 log = logging.getLogger(__name__)
 SCORE_BATCH = 256  # frames per discriminator forward pass when scoring stored frames
@@ -262,6 +263,9 @@ class Evaluator:
             "rewards": np.asarray(result.rewards, np.float32),
             "scores": np.asarray(result.scores, np.float32),
         }
+        if self.config.tracking.keeps_videos():  # the whole episode, for the trackers' videos
+            arrays["video"] = np.stack(result.frames)
+            arrays["fps"] = np.asarray(float(self.env.metadata.get("render_fps") or VIDEO_FPS))
         d, key = self.networks.discriminator, camera_keys(self.env.observation_space)[0]
         # Saliency needs all of D's inputs: the recorded camera is D's only one, and D sees no features.
         if d is not None and d.encoder.camera_keys == [key] and not d.encoder.proprio_keys:

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 MEDIA_DIR = "media"
-# frames [K, H, W, 3] at frame_index [K] of the episode, scores [T+1], rewards [T], optionally saliency [K, S, S]
+# frames [K, H, W, 3] at frame_index [K] of the episode, scores [T+1], rewards [T], optionally saliency [K, S, S],
+# and, while a tracker is chosen (tracking.videos), video [T+1, H, W, 3] at fps []
 EVAL_EPISODE = "eval_episode"
 CONSTRAINT_SETS = "constraint_sets"  # expert_frames / agent_frames [n, H, W, 3], expert_scores / agent_scores [n]
 KINDS = (EVAL_EPISODE, CONSTRAINT_SETS)

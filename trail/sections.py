@@ -353,6 +353,13 @@ class TrackingConfig(Section):
     mlflow: str | None = None  # a tracking URI (http://HOST:PORT, sqlite:///FILE), or "local": <run dir>/mlflow
     wandb: Literal["offline", "online"] | None = None  # offline: files under <run dir>/wandb, for `wandb sync`
     project: str = Field(default="trail", min_length=1)  # the MLflow experiment and the W&B project
+    # true: a chosen tracker also gets each recorded evaluation episode whole, as a GIF (the evaluator keeps its
+    # every frame in the media file, at the camera's size, only while a tracker is chosen)
+    videos: bool = True
+
+    def keeps_videos(self) -> bool:
+        """Whether the evaluator keeps a recorded episode's every frame for the trackers."""
+        return self.videos and bool(self.tensorboard or self.mlflow or self.wandb)
 
     @field_validator("mlflow")
     @classmethod

@@ -171,6 +171,7 @@ def synthetic_run(run: Path, with_media: bool = True, start: float | None = None
                 "kind": np.asarray(media.EVAL_EPISODE), "frames": frames[[0, 3, 6, 10]],
                 "frame_index": np.array([0, 3, 6, 10]), "rewards": np.zeros(10, np.float32),
                 "scores": np.linspace(0, 1, 11, dtype=np.float32), "saliency": np.ones((4, 16, 16), np.float32),
+                "video": frames, "fps": np.asarray(20.0),
             })  # fmt: skip
         writer.write(row)
         if with_media:

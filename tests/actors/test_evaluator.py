@@ -308,9 +308,28 @@ def test_evaluate_saves_one_episode_with_scores_and_saliency_once_per_image_peri
         np.testing.assert_allclose(arrays["scores"], first.scores, rtol=1e-5)
         assert arrays["saliency"].shape == (8, 32, 32) and (arrays["saliency"] >= 0).all()
         assert arrays["saliency"].max() > 0
+        assert "video" not in arrays  # kept only for a tracker
         assert "media" not in evaluator.evaluate(bundle)  # the period has not come round again
         bundle["learner_step"] = 100
         assert "media" in evaluator.evaluate(bundle) and len(saved) == 2
+    finally:
+        params.close()
+        env.close()
+
+
+def test_a_run_with_a_tracker_keeps_each_recorded_episode_whole_for_its_video(tmp_path):
+    config = make_config("gail", "pixels").model_copy(update={"rerun": RerunConfig(image_period=100)})
+    config = config.model_copy(update={"tracking": config.tracking.model_copy(update={"tensorboard": True})})
+    env = env_from_config(config.env, seed=0)
+    learner = Learner(config, env.observation_space, env.action_space)
+    params = SharedParameters.create(learner.export_params())
+    try:
+        evaluator = Evaluator(config, params, env, save_media=lambda name, arrays: save_media(tmp_path, name, arrays))
+        arrays = load_media(tmp_path, evaluator.evaluate(learner.export_params())["media"])
+        first = run_episode(evaluator.networks, env, config.eval.seed, record=True)
+        np.testing.assert_array_equal(arrays["video"], np.stack(first.frames))  # every frame, T + 1 of them
+        assert arrays["video"].shape == (LENGTH + 1, 32, 32, 3) and float(arrays["fps"]) == env.metadata["render_fps"]
+        np.testing.assert_array_equal(arrays["frames"], arrays["video"][arrays["frame_index"]])
     finally:
         params.close()
         env.close()

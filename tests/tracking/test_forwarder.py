@@ -77,6 +77,19 @@ def test_tensorboard_reads_back_each_scalar_at_its_series_step_with_the_media_an
     evaluator = EventAccumulator(str(tmp_path / "tensorboard" / "evaluator"), size_guidance={"images": 0})
     evaluator.Reload()
     assert [image.step for image in evaluator.Images("evaluator/eval_episode_frames")] == [40]
+    [video] = evaluator.Images("evaluator/eval_episode_video")
+    assert video.step == 40 and _gif_frames(video.encoded_image_string) == (11, (128, 128))
+
+
+def _gif_frames(data: bytes) -> tuple[int, tuple[int, int]]:
+    """An animated GIF's frame count and size, as PIL decodes it."""
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data)) as gif:
+        assert gif.format == "GIF"
+        return gif.n_frames, gif.size
 
 
 def test_a_resume_that_rewound_rows_tensorboard_was_sent_has_them_purged(tmp_path):
@@ -117,6 +130,10 @@ def test_mlflow_finds_each_scalar_at_its_series_step_and_a_resume_continues_the_
     assert run.info.status == "KILLED"  # an incomplete run
     assert run.data.params["learner.batch_size"] == str(CONFIG["learner"]["batch_size"])
     assert run.data.params["env.task"] == CONFIG["env"]["task"]
+    [video] = client.list_artifacts(run_id, "eval_episode_video/evaluator")
+    assert video.path == "eval_episode_video/evaluator/evaluator-000000040.gif"
+    gif = Path(client.download_artifacts(run_id, video.path, str(tmp_path / "download")))
+    assert _gif_frames(gif.read_bytes()) == (11, (128, 128))
 
     with MetricsWriter(tmp_path / "metrics.jsonl") as writer:
         writer.write({"time": time.time() + 10, "role": "learner", "learner_step": 60, "actor_steps": 900,
@@ -143,6 +160,10 @@ def test_wandb_offline_holds_each_scalar_at_its_series_step_and_a_resume_continu
     assert [(r["evaluator/learner_step"], r["evaluator/eval_success"]) for r in rows if "evaluator/eval_success" in r] \
         == [(40, 0.5)]  # fmt: skip
     assert config(first)["learner"]["batch_size"] == CONFIG["learner"]["batch_size"]
+    [video] = [r for r in rows if "evaluator/eval_episode_video" in r]
+    assert video["evaluator/learner_step"] == 40 and video["evaluator/eval_episode_video"]["_type"] == "video-file"
+    stored = first.parent / "files" / video["evaluator/eval_episode_video"]["path"]
+    assert _gif_frames(stored.read_bytes()) == (11, (128, 128))
 
     with MetricsWriter(tmp_path / "metrics.jsonl") as writer:
         writer.write({"time": time.time() + 10, "role": "learner", "learner_step": 60, "critic_loss": 3.5})

@@ -18,10 +18,11 @@ if TYPE_CHECKING:
     from trail.rundir import RunDir
 
 from trail.cli.common import Parser, UsageError, add_checkpoint_argument, add_set_argument
+from trail.video import VIDEO_FPS
 
 PROG = "trail-eval"
 FRESH_SEED_OFFSET = 500_000  # fresh seeds start at eval.seed + this, away from the evaluator's own seeds
-VIDEO_FPS, VIDEO_SIZE = 20, 256  # frames per second; small images are upscaled to this side (nearest neighbour)
+VIDEO_SIZE = 256  # small images are upscaled to this side (nearest neighbour)
 
 
 def parser() -> argparse.ArgumentParser:
@@ -127,16 +128,6 @@ def _line(label: str, summary: dict[str, Any]) -> str:
     return text + (f", mean D(s) {summary['d_agent']:.3f}" if summary["d_agent"] is not None else "")
 
 
-def _caption(result: EpisodeResult, t: int, episode: int | None) -> str:
-    parts = [f"D={result.scores[t]:.2f}"] if result.scores else []
-    parts.append(f"step {t}")
-    if t > 0:
-        parts.append(f"r={result.rewards[t - 1]:g}")
-    if episode is not None:
-        parts.append(f"ep {episode}")
-    return "  ".join(parts)
-
-
 def write_video(path: str | Path, results: Sequence[EpisodeResult]) -> int:
     """Write the recorded frames of `results` as an MP4 (mp4v, 20 fps) captioned with D(s), step and reward.
 
@@ -144,6 +135,8 @@ def write_video(path: str | Path, results: Sequence[EpisodeResult]) -> int:
     one. Returns the number of frames written.
     """
     import cv2
+
+    from trail.video import captioned
 
     target = Path(path)
     staging = target.with_name(f".{target.stem}.tmp-{os.getpid()}{target.suffix}")
@@ -156,12 +149,9 @@ def write_video(path: str | Path, results: Sequence[EpisodeResult]) -> int:
         if not writer.isOpened():
             raise UsageError(f"cannot write video {target}: OpenCV could not open an mp4v writer")
         for number, result in enumerate(results, start=1):
-            for t, frame in enumerate(result.frames or []):
-                image = cv2.cvtColor(cv2.resize(frame, size, interpolation=cv2.INTER_NEAREST), cv2.COLOR_RGB2BGR)
-                caption = _caption(result, t, number if len(results) > 1 else None)
-                image[:24] //= 3  # a dark band under the caption keeps it legible on any scene
-                cv2.putText(image, caption, (6, 17), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-                writer.write(image)
+            episode = number if len(results) > 1 else None
+            for image in captioned(result.frames or [], result.scores, result.rewards, VIDEO_SIZE, episode):
+                writer.write(cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
                 count += 1
         writer.release()
         if target.exists():

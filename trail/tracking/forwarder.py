@@ -27,6 +27,8 @@ from trail.tracking.points import Point, point_of
 log = logging.getLogger(__name__)
 STATE_FILE = "tracking.json"
 CURVES_FILE = "curves.png"  # under <run dir>/tracking/: the run's evaluation success, drawn as trail-plot does
+VIDEOS_DIR = "videos"  # under <run dir>/tracking/: <series>-<step>.gif, each recorded evaluation episode whole
+VIDEO_SIDE = 128  # a video's frames are upscaled to this short side, for its captions (D(s), step, reward)
 POLL_SECONDS = 2.0
 TRACKERS = ("tensorboard", "mlflow", "wandb")  # each also the name of its pip extra
 
@@ -37,6 +39,7 @@ class Tracker(Protocol):
 
     def send(self, points: list[Point]) -> None: ...
     def image(self, point: Point, name: str, image: np.ndarray) -> None: ...
+    def video(self, point: Point, name: str, gif: Path) -> None: ...
     def artifact(self, path: Path, step: int) -> None: ...
     def flush(self) -> None: ...
     def state(self) -> dict[str, Any]: ...
@@ -145,12 +148,25 @@ class Sender:
 
         relative = str(point.media)
         try:
-            images = media_images(load_media(self.run.path, relative), relative)
+            arrays = load_media(self.run.path, relative)
+            images = media_images(arrays, relative)
         except (OSError, ValueError, KeyError) as error:  # a media file gone or damaged: the scalars still go
             log.warning("tracking skipped media %s: %s", point.media, error)
             return
         for entity, image in images.items():
             tracker.image(point, entity.replace("/", "_"), image)
+        if "video" in arrays:
+            tracker.video(point, "eval_episode_video", self._video(point, arrays))
+
+    def _video(self, point: Point, arrays: dict[str, np.ndarray]) -> Path:
+        """The episode's GIF, written once for every tracker (and again only if it is gone)."""
+        from trail.video import captioned, write_gif
+
+        gif = self.run.path / "tracking" / VIDEOS_DIR / f"{point.series}-{point.step:09d}.gif"
+        if not gif.is_file():
+            frames = captioned(arrays["video"], arrays["scores"], arrays["rewards"], VIDEO_SIDE)
+            write_gif(gif, list(frames), float(arrays["fps"]))
+        return gif
 
     def _drop(self, name: str, error: BaseException) -> None:
         rest = f"trail-track {self.run.path} --to {name} sends the rest"

@@ -71,6 +71,9 @@ class MlflowTracker:
         self.client.log_image(self.run_id, image, key=f"{point.series}/{name}", step=point.step,
                               timestamp=int(point.time * 1000), synchronous=True)  # fmt: skip
 
+    def video(self, point: Point, name: str, gif: Path) -> None:
+        self.client.log_artifact(self.run_id, str(gif), artifact_path=f"{name}/{point.series}")
+
     def artifact(self, path: Path, step: int) -> None:
         self.client.log_artifact(self.run_id, str(path))
 

@@ -60,6 +60,17 @@ class TensorBoardTracker:
         self._writer(point.series).add_image(f"{point.role}/{name}", image, global_step=point.step,
                                              walltime=point.time, dataformats="HWC")  # fmt: skip
 
+    def video(self, point: Point, name: str, gif: Path) -> None:
+        """An animated GIF as an image summary (what SummaryWriter.add_video writes), without moviepy."""
+        from PIL import Image
+        from tensorboard.compat.proto.summary_pb2 import Summary
+
+        with Image.open(gif) as opened:
+            width, height = opened.size
+        image = Summary.Image(height=height, width=width, colorspace=3, encoded_image_string=gif.read_bytes())
+        summary = Summary(value=[Summary.Value(tag=f"{point.role}/{name}", image=image)])
+        self._writer(point.series).file_writer.add_summary(summary, point.step, point.time)
+
     def artifact(self, path: Path, step: int) -> None:
         import cv2
 

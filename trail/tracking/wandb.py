@@ -64,6 +64,9 @@ class WandbTracker:
     def image(self, point: Point, name: str, image: np.ndarray) -> None:
         self.run.log({f"{point.series}/{name}": self._wandb.Image(image), **self._axis(point)})
 
+    def video(self, point: Point, name: str, gif: Path) -> None:
+        self.run.log({f"{point.series}/{name}": self._wandb.Video(str(gif), format="gif"), **self._axis(point)})
+
     def artifact(self, path: Path, step: int) -> None:
         self.run.log({path.stem: self._wandb.Image(str(path))})
 
