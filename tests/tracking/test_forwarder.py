@@ -160,9 +160,9 @@ def test_wandb_offline_holds_each_scalar_at_its_series_step_and_a_resume_continu
     assert [(r["evaluator/learner_step"], r["evaluator/eval_success"]) for r in rows if "evaluator/eval_success" in r] \
         == [(40, 0.5)]  # fmt: skip
     assert config(first)["learner"]["batch_size"] == CONFIG["learner"]["batch_size"]
-    [video] = [r for r in rows if "evaluator/eval_episode_video" in r]
-    assert video["evaluator/learner_step"] == 40 and video["evaluator/eval_episode_video"]["_type"] == "video-file"
-    stored = first.parent / "files" / video["evaluator/eval_episode_video"]["path"]
+    [video] = [r for r in rows if "evaluator/eval_episode_video/_type" in r]  # a media value's keys, nested
+    assert video["evaluator/learner_step"] == 40 and video["evaluator/eval_episode_video/_type"] == "video-file"
+    stored = first.parent / "files" / video["evaluator/eval_episode_video/path"]
     assert _gif_frames(stored.read_bytes()) == (11, (128, 128))
 
     with MetricsWriter(tmp_path / "metrics.jsonl") as writer:
