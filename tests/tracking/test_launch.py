@@ -52,6 +52,11 @@ def test_a_ci_run_sends_its_metrics_to_tensorboard_mlflow_and_wandb(tmp_path):
     assert sorted((m.step, m.value) for m in client.get_metric_history(run_id, "evaluator/eval_success")) == success
     assert client.get_run(run_id).info.status == "FINISHED"
     assert {artifact.path for artifact in client.list_artifacts(run_id)} >= {"config.yaml", "curves.png"}
+    # each recorded evaluation episode whole, as a video: the evaluator's media rows name them
+    recorded = [r["learner_step"] for r in rows if r["role"] == "evaluator" and "media" in r]
+    assert recorded, "the evaluator recorded no episode"
+    videos = client.list_artifacts(run_id, "eval_episode_video/evaluator")
+    assert sorted(v.path.rsplit("-", 1)[1] for v in videos) == [f"{step:09d}.gif" for step in sorted(recorded)]
 
     [records] = list((run / "wandb").glob(f"offline-run-*-{state['wandb']['id']}/run-*.wandb"))
     logged = history(records)
