@@ -34,9 +34,11 @@ def parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", metavar="N", help="number of seeds (0 .. N-1)")
     parser.add_argument("--budget", metavar="B", help="per run: 2h, 30m, 600s, 20000steps, or both (20000steps,30m)")
     parser.add_argument("--parallel", type=int, metavar="K", help="runs at a time (default 1)")
-    parser.add_argument("--backend", choices=("local", "ray"), help="where runs execute: local (the default); ray is "
-                        "refused for now, as a matrix's runs are started here (one run on Ray: trail-launch "
-                        "--backend ray)")  # fmt: skip
+    parser.add_argument("--backend", choices=("local", "ray"), help="where runs execute: local (the default, "
+                        "--parallel at a time) or ray: each run on a Ray cluster, as many at once as its CPUs hold "
+                        "(docs/cluster.md)")  # fmt: skip
+    parser.add_argument("--address", metavar="auto|HOST:PORT", help="--backend ray: the cluster to join (default: "
+                        "a Ray head started here for the matrix, loopback only)")  # fmt: skip
     add_set_argument(parser, "overrides", "a config override for every run, e.g. --set learner.batch_size=64")
     parser.add_argument("--out", metavar="DIR", help="the experiment directory")
     parser.add_argument(
@@ -178,11 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         spec = build_spec(data, config_dirs(dirs))
         whole = build_spec({**data, "methods": read_spec_file(Path(args.spec))["methods"]}, config_dirs(dirs)) \
             if args.spec and args.methods else spec  # fmt: skip
-        if spec.backend != "local":
-            raise UsageError(
-                f"--backend {spec.backend}: expected local (matrices run on this machine; a single run on "
-                "Ray is trail-launch --backend ray)"
-            )
+        if args.address is not None and spec.backend != "ray":
+            raise UsageError(f"--address {args.address} with backend {spec.backend}: expected --backend ray")
         if args.out:
             _check_stored(out, spec)
     except (UsageError, SpecError) as error:
@@ -216,12 +215,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     if archive is not None and args.spec:  # the archive holds the whole matrix of the spec file
         archive.root.mkdir(parents=True, exist_ok=True)
         (archive.root / SPEC_FILE).write_text(whole.to_yaml())
-    runner = ExperimentRunner(spec, out, archive=archive)
+    cells = None
+    if spec.backend == "ray":
+        try:
+            cells = _join_ray(args.address, plans)
+        except UsageError as error:
+            print(f"{PROG}: error: {error}", file=sys.stderr)
+            return 2
+    runner = ExperimentRunner(spec, out, archive=archive, cells=cells)
+    at_once = f"{spec.parallel} at a time" if cells is None else f"on Ray at {cells.address} ({cells.cpus:g} CPUs)"
     runner.say(f"{len(plans)} runs in {out}: {', '.join(spec.tasks)} x {', '.join(m.name for m in spec.methods)},"
-               f" {spec.parallel} at a time; archive {archive.root if archive else 'none'}")  # fmt: skip
-    code = runner.run(plans)
+               f" {at_once}; archive {archive.root if archive else 'none'}")  # fmt: skip
+    try:
+        code = runner.run(plans)
+    finally:
+        if cells is not None:
+            cells.close()
     runner.say(f"report: {write_report(spec, out, archive)}")
     return code
+
+
+def _join_ray(address: str | None, plans: list[Any]) -> Any:
+    """The Ray cluster the cells run on; a UsageError when Ray is missing or a cell needs more CPUs than it has."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        raise UsageError("--backend ray needs Ray: expected `pip install -c requirements/constraints.txt -e .[ray]`") \
+            from None  # fmt: skip
+    from trail.experiments.ray_cells import demand, join
+
+    cells = join(address)
+    for plan in plans:
+        if plan.action != "skip" and demand(plan.config) > cells.cpus:
+            cells.close()
+            raise UsageError(f"{plan.run.label} needs {demand(plan.config):g} Ray CPUs (launch.actors, actor_cpus, "
+                             f"learner_cpus), the cluster at {cells.address} has {cells.cpus:g}")  # fmt: skip
+    return cells
 
 
 if __name__ == "__main__":

@@ -41,9 +41,17 @@ _ADDED_AT = {("discriminator", "feature_noise"): 0.0, ("discriminator", "additiv
              ("replay", "branches"): 50, ("replay", "branch_length"): 10}  # fmt: skip
 
 
+# Where a run's roles run (this machine's processes, or Ray workers of a cluster) does not change what it measures:
+# these keys count at their local defaults, so a cell of trail-experiment --backend ray is the local run's record.
+_WHERE_IT_RUNS = {("launch", "backend"): "local", ("launch", "ray_address"): None, ("launch", "ray_dashboard"): False,
+                  ("launch", "actor_cpus"): 1.0, ("launch", "learner_cpus"): 1.0}  # fmt: skip
+
+
 def config_digest(config: Config) -> str:
     """SHA-256 (hex, 16 characters) of the resolved config less the keys that do not change the measurement."""
     data = config.model_dump(mode="json")
+    for (section, key), local in _WHERE_IT_RUNS.items():
+        data[section][key] = local
 
     def kept_key(section: str, key: str, value: object) -> bool:
         return (section, key) not in _UNMEASURED and not (

@@ -13,13 +13,14 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
 from trail.config import Config, ConfigError, load_config
 from trail.experiments.analysis import summarize_run
 from trail.experiments.archive import Archive, config_digest, record_run
+from trail.experiments.ray_cells import RayCells, demand
 from trail.experiments.spec import Budget, ExperimentSpec, RunSpec, SpecError
 from trail.metrics import MetricsFollower
 from trail.rundir import RunDir, RunDirError
@@ -77,14 +78,15 @@ def short_of_steps(budget: Budget, end: dict[str, Any]) -> bool:
     return bool(end.get("complete")) and steps is not None and int(end.get("learner_step", 0)) < steps
 
 
-def launch_command(plan: Plan, demos: tuple[str, str | None] | None) -> list[str]:
-    """The `trail-launch` argument list of a plan (the same module the console script runs)."""
+def launch_command(plan: Plan, demos: tuple[str, str | None] | None, where: Sequence[str] = ()) -> list[str]:
+    """The `trail-launch` argument list of a plan (the same module the console script runs); `where` are the
+    overrides that put it on a Ray cluster (`RayCells.overrides`)."""
     base = [sys.executable, "-m", "trail.cli.launch"]
     budget = [f"launch.max_wall_seconds={plan.seconds_left:.1f}"] if plan.seconds_left is not None else []
     budget += [o for o in plan.overrides if o.startswith("launch.max_learner_steps=")]
     if plan.action == "resume":
-        return [*base, "--resume", str(plan.run.path), *_sets(budget)]
-    sets = list(plan.overrides)
+        return [*base, "--resume", str(plan.run.path), *_sets([*budget, *where])]
+    sets = [*plan.overrides, *where]
     if demos is not None:
         sets += [f"replay.demos={demos[0]}"] + ([f"replay.holdout_demos={demos[1]}"] if demos[1] else [])
     force = ["--force"] if plan.run.path.exists() and any(plan.run.path.iterdir()) else []
@@ -124,11 +126,15 @@ class ExperimentRunner:
     """Executes the plans of one matrix; `run()` returns the exit code (0 all finished, 1 a run failed)."""
 
     def __init__(self, spec: ExperimentSpec, out: Path, stream: TextIO | None = None,
-                 progress_seconds: float = 60.0, archive: Archive | None = None):  # fmt: skip
-        self.spec, self.out, self.archive = spec, out, archive
+                 progress_seconds: float = 60.0, archive: Archive | None = None,
+                 cells: RayCells | None = None):  # fmt: skip
+        self.spec, self.out, self.archive, self.cells = spec, out, archive, cells
         self.stream = stream or sys.stdout
         self.progress_seconds = progress_seconds
         self.running: list[_Running] = []
+        self.todo: list[Plan] = []
+        self.retried: set[str] = set()  # on Ray, a cell whose run fails is run again once
+        self.took: list[float] = []  # seconds of each run finished in this session, for the ETA
         self.demos: dict[int, tuple[str, str | None] | None] = {}
         self.failed: list[str] = []
         self.finished = 0
@@ -154,13 +160,21 @@ class ExperimentRunner:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
 
+    def _fits(self, plan: Plan) -> bool:
+        """Whether `plan` starts now: one of `spec.parallel` on this machine; on Ray, while the cluster's CPUs hold
+        it beside the running cells (a cell alone always starts: one larger than the cluster was refused)."""
+        if self.cells is None:
+            return len(self.running) < self.spec.parallel
+        used = sum(demand(entry.plan.config) for entry in self.running)
+        return not self.running or used + demand(plan.config) <= self.cells.cpus + 1e-9
+
     def _loop(self, todo: list[Plan]) -> int:
         # Every new run's demonstrations first (each dataset once), so no running run waits on a recording.
         starts = [plan for plan in todo if plan.action == "start"]
         self.demos = {id(plan): shared_demos(plan.config, self.out, self.say) for plan in starts}
-        reported = time.monotonic()
+        reported, self.todo = time.monotonic(), todo
         while (todo or self.running) and not (self.interrupts and not self.running):
-            while todo and len(self.running) < self.spec.parallel and not self.interrupts:
+            while todo and self._fits(todo[0]) and not self.interrupts:
                 self._start(todo.pop(0))
             time.sleep(_POLL_SECONDS)
             for entry in list(self.running):
@@ -186,7 +200,7 @@ class ExperimentRunner:
         logs.mkdir(parents=True, exist_ok=True)
         name = f"{plan.run.task.replace('/', '-')}_{plan.run.method.name}_seed{plan.run.seed}.log"
         log = open(logs / name, "a")  # noqa: SIM115 (closed when the run ends)
-        command = launch_command(plan, demos)
+        command = launch_command(plan, demos, self.cells.overrides() if self.cells is not None else ())
         log.write(f"$ {' '.join(command)}\n")
         log.flush()
         # Its own session: a terminal's Ctrl-C reaches only this process, which stops the runs in order.
@@ -218,6 +232,7 @@ class ExperimentRunner:
                        f" {budget.learner_steps}; the next run of this command starts it again")  # fmt: skip
         elif code == 0 and end.get("complete"):
             self.finished += 1
+            self.took.append(took)
             outcome = f"finished in {took:.0f} s ({end.get('reason', '')})"
             if self.archive is not None:
                 run = entry.plan.run
@@ -225,6 +240,11 @@ class ExperimentRunner:
                 outcome += f"; archived in {path}"
         elif self.interrupts:
             outcome = f"stopped after {took:.0f} s; it resumes on the next run of this command"
+        elif self.cells is not None and entry.plan.run.label not in self.retried:
+            self.retried.add(entry.plan.run.label)
+            self.todo.insert(0, plan_run(self.spec, entry.plan.run, self.archive))  # resumed from its checkpoint
+            self.demos.setdefault(id(self.todo[0]), self.demos.get(id(entry.plan)))
+            outcome = f"failed with exit code {code} after {took:.0f} s (log: {entry.log.name}); running it once more"
         else:
             self.failed.append(entry.plan.run.label)
             outcome = f"failed with exit code {code} after {took:.0f} s (log: {entry.log.name})"
@@ -241,8 +261,21 @@ class ExperimentRunner:
         filled = round(_BAR * done / max(self.total, 1))
         elapsed = int(time.monotonic() - self.start_time)
         clock = f"{elapsed // 3600}:{elapsed % 3600 // 60:02d}:{elapsed % 60:02d}"
+        waiting = len(self.todo)
         return (f"[{'#' * filled}{'.' * (_BAR - filled)}] {done}/{self.total} runs done"
-                f" ({len(self.failed)} failed), {len(self.running)} running, {clock} elapsed")  # fmt: skip
+                f" ({len(self.failed)} failed), {len(self.running)} running, {waiting} waiting, {clock} elapsed"
+                f"{self._eta(waiting)}")  # fmt: skip
+
+    def _eta(self, waiting: int) -> str:
+        """`, ETA h:mm:ss` from the runs finished in this session: their mean time, for the runs left, as many
+        at a time as run now (nothing before the first finishes)."""
+        if not self.took or not (waiting or self.running):
+            return ""
+        at_once = max(len(self.running), 1)
+        mean = sum(self.took) / len(self.took)
+        running_left = sum(max(mean - (time.monotonic() - entry.started), 0.0) for entry in self.running) / at_once
+        seconds = int(running_left + mean * -(-waiting // at_once))
+        return f", ETA {seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.interrupts += 1
