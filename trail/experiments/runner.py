@@ -110,6 +110,15 @@ def shared_demos(config: Config, out: Path, say: Callable[[str], None]) -> tuple
     return paths.train, paths.holdout
 
 
+def _stop_with_parent() -> None:
+    """In a run's child process before it executes trail-launch: SIGINT when this driver dies (Linux's
+    PR_SET_PDEATHSIG), so a killed driver leaves no run going on unsupervised."""
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGINT)
+
+
 @dataclasses.dataclass
 class _Running:
     plan: Plan
@@ -203,8 +212,10 @@ class ExperimentRunner:
         command = launch_command(plan, demos, self.cells.overrides() if self.cells is not None else ())
         log.write(f"$ {' '.join(command)}\n")
         log.flush()
-        # Its own session: a terminal's Ctrl-C reaches only this process, which stops the runs in order.
-        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        # Its own session: a terminal's Ctrl-C reaches only this process, which stops the runs in order. A driver
+        # killed outright stops them too (SIGINT, as a Ctrl-C would): the next run of the command resumes them.
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                                   preexec_fn=_stop_with_parent)  # fmt: skip
         entry = _Running(plan, process, log, MetricsFollower(plan.run.path / "metrics.jsonl"), time.monotonic())
         entry.follower.new_rows()  # a resumed run's earlier rows are not this session's progress
         self.running.append(entry)
