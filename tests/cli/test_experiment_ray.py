@@ -27,8 +27,8 @@ SMALL = ["--set", "launch.actor_cpus=0.1", "--set", "launch.learner_cpus=0.5"]
 
 
 def _spec(path: Path) -> Path:
-    path.write_text(yaml.safe_dump({"tasks": ["jaco/lift"], "methods": {"ci": {"config": str(ROOT / "configs" / "ci.yaml")}},
-                                    "seeds": 2, "budget": "200steps"}))  # fmt: skip
+    methods = {"ci": {"config": str(ROOT / "configs" / "ci.yaml")}}
+    path.write_text(yaml.safe_dump({"tasks": ["jaco/lift"], "methods": methods, "seeds": 2, "budget": "200steps"}))
     return path
 
 
