@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -133,7 +134,8 @@ def _check_stored(out: Path, spec: ExperimentSpec) -> None:
         return
     old = yaml.safe_load(build_spec(read_spec_file(stored), config_dirs()).to_yaml())
     new = yaml.safe_load(spec.to_yaml())
-    changed = sorted(key for key in set(old) | set(new) if key != "parallel" and old.get(key) != new.get(key))
+    where = ("parallel", "backend")  # how and where its runs execute, not what the matrix is
+    changed = sorted(key for key in set(old) | set(new) if key not in where and old.get(key) != new.get(key))
     if changed:
         raise UsageError(
             f"{out} holds another experiment ({', '.join(changed)} differ from its {SPEC_FILE}): expected the same "
@@ -214,7 +216,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     (out / SPEC_FILE).write_text(spec.to_yaml())
     if archive is not None and args.spec:  # the archive holds the whole matrix of the spec file
         archive.root.mkdir(parents=True, exist_ok=True)
-        (archive.root / SPEC_FILE).write_text(whole.to_yaml())
+        (archive.root / SPEC_FILE).write_text(dataclasses.replace(whole, backend="local").to_yaml())  # not where
     cells = None
     if spec.backend == "ray":
         try:
