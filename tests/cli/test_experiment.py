@@ -44,8 +44,9 @@ def test_usage_errors_are_one_line_and_leave_the_directory_alone(tmp_path, capsy
     one_line_error(capsys, main(["--tasks", "jaco/lift"]), "expected --out DIR")
     one_line_error(capsys, main(["--report", str(tmp_path)]), "holds no experiment.yaml")
     one_line_error(capsys, main(["--spec", str(tmp_path / "nope.yaml"), "--out", str(tmp_path)]), "does not exist")
-    one_line_error(capsys, main(["--spec", str(write_spec(tmp_path / "s.yaml")), "--out", str(tmp_path / "o"),
-                                 "--address", "auto"]), "--address auto with backend local: expected --backend ray")  # fmt: skip
+    spec = str(write_spec(tmp_path / "s.yaml"))
+    one_line_error(capsys, main(["--spec", spec, "--out", str(tmp_path / "o"), "--address", "auto"]),
+                   "--address auto with backend local: expected --backend ray")  # fmt: skip
     out = tmp_path / "exp"
     out.mkdir()
     stored = write_spec(out / "experiment.yaml").read_text()
