@@ -251,10 +251,11 @@ class ExperimentRunner:
                 outcome += f"; archived in {path}"
         elif self.interrupts:
             outcome = f"stopped after {took:.0f} s; it resumes on the next run of this command"
-        elif self.cells is not None and entry.plan.run.label not in self.retried:
+        elif self.cells is not None and entry.plan.run.label not in self.retried and \
+                (again := plan_run(self.spec, entry.plan.run, self.archive)).action != "skip":  # fmt: skip
             self.retried.add(entry.plan.run.label)
-            self.todo.insert(0, plan_run(self.spec, entry.plan.run, self.archive))  # resumed from its checkpoint
-            self.demos.setdefault(id(self.todo[0]), self.demos.get(id(entry.plan)))
+            self.todo.insert(0, again)  # resumed from its newest checkpoint, or started again without one
+            self.demos.setdefault(id(again), self.demos.get(id(entry.plan)))
             outcome = f"failed with exit code {code} after {took:.0f} s (log: {entry.log.name}); running it once more"
         else:
             self.failed.append(entry.plan.run.label)
