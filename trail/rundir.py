@@ -123,6 +123,21 @@ class RunDir:
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         return RunDirLock(fd)
 
+    def holder(self) -> int | None:
+        """The pid of the live launcher holding the run's lock, or None when no process holds it."""
+        try:
+            fd = os.open(self.path / LOCK_FILE, os.O_RDONLY)
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)  # granted only while no launcher holds it exclusively
+        except BlockingIOError:
+            text = os.pread(fd, 32, 0).decode(errors="replace").strip()
+            return int(text) if text.isdigit() else -1
+        finally:
+            os.close(fd)  # closing drops a lock this probe took
+        return None
+
     def prepare(self, *, resume: bool = False, force: bool = False) -> None:
         """Check the directory fits a new run (empty, or `force`) or a resumed one; then create the layout."""
         if resume:

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
 
 from trail.config import load_config
-from trail.experiments.runner import launch_command, plan_run
+from trail.experiments.runner import ExperimentRunner, launch_command, plan_run
 from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
 from trail.rundir import RunDir
 
@@ -96,3 +97,24 @@ def test_every_run_of_every_committed_spec_has_a_valid_config(tmp_path):
         for run in spec.runs(tmp_path):
             plan = plan_run(spec, run)
             assert plan.config.env.task == run.task and plan.config.launch.seed == run.seed, json.dumps(str(file))
+
+
+def test_a_run_a_launcher_still_holds_waits_and_the_next_free_one_starts(tmp_path):
+    spec = build_spec({"tasks": "jaco/lift", "methods": "trail", "seeds": 2, "budget": "100s", "parallel": 2},
+                      config_dirs())  # fmt: skip
+    runs = spec.runs(tmp_path)
+    for run in runs:
+        stopped_run(run.path, {"wall_seconds": 10.0, "end": {"complete": False, "reason": "SIGINT received"}})
+    plans = [plan_run(spec, run) for run in runs]
+    said: list[str] = []
+    runner = ExperimentRunner(spec, tmp_path)
+    runner.say = said.append
+    lock = RunDir(runs[0].path).lock()  # a launcher a killed driver left, still checkpointing
+    try:
+        assert RunDir(runs[0].path).holder() == os.getpid() and RunDir(runs[1].path).holder() is None
+        assert runner._next(plans) is plans[1]
+        assert runner._next(plans[:1]) is None and runner._next(plans[:1]) is None
+        assert said == [f"{runs[0].label}: waiting for the launcher still holding it (pid {os.getpid()}) to end"]
+    finally:
+        lock.release()
+    assert RunDir(runs[0].path).holder() is None and runner._next(plans) is plans[0]

@@ -239,11 +239,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _join_ray(address: str | None, plans: list[Any]) -> Any:
     """The Ray cluster the cells run on; a UsageError when Ray is missing or a cell needs more CPUs than it has."""
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        raise UsageError("--backend ray needs Ray: expected `pip install -c requirements/constraints.txt -e .[ray]`") \
-            from None  # fmt: skip
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:  # not imported here: Ray reads its environment when imported
+        raise UsageError("--backend ray needs Ray: expected `pip install -c requirements/constraints.txt -e .[ray]`")
     from trail.experiments.ray_cells import demand, join
 
     cells = join(address)

@@ -143,6 +143,7 @@ class ExperimentRunner:
         self.running: list[_Running] = []
         self.todo: list[Plan] = []
         self.retried: set[str] = set()  # on Ray, a cell whose run fails is run again once
+        self.held: set[str] = set()  # runs found held by a launcher of an earlier session, said once each
         self.took: list[float] = []  # seconds of each run finished in this session, for the ETA
         self.demos: dict[int, tuple[str, str | None] | None] = {}
         self.failed: list[str] = []
@@ -177,14 +178,28 @@ class ExperimentRunner:
         used = sum(demand(entry.plan.config) for entry in self.running)
         return not self.running or used + demand(plan.config) <= self.cells.cpus + 1e-9
 
+    def _next(self, todo: list[Plan]) -> Plan | None:
+        """The first plan to start now, in order, passing over runs a launcher still holds (one that a killed
+        driver left stopping, which ends by itself): None when the first free plan does not fit yet."""
+        for plan in todo:
+            pid = RunDir(plan.run.path).holder()
+            if pid is not None:
+                if plan.run.label not in self.held:
+                    self.held.add(plan.run.label)
+                    self.say(f"{plan.run.label}: waiting for the launcher still holding it (pid {pid}) to end")
+                continue
+            return plan if self._fits(plan) else None
+        return None
+
     def _loop(self, todo: list[Plan]) -> int:
         # Every new run's demonstrations first (each dataset once), so no running run waits on a recording.
         starts = [plan for plan in todo if plan.action == "start"]
         self.demos = {id(plan): shared_demos(plan.config, self.out, self.say) for plan in starts}
         reported, self.todo = time.monotonic(), todo
         while (todo or self.running) and not (self.interrupts and not self.running):
-            while todo and self._fits(todo[0]) and not self.interrupts:
-                self._start(todo.pop(0))
+            while todo and not self.interrupts and (plan := self._next(todo)) is not None:
+                todo.remove(plan)
+                self._start(plan)
             time.sleep(_POLL_SECONDS)
             for entry in list(self.running):
                 self._follow(entry)
