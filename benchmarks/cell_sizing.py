@@ -77,15 +77,19 @@ def measure(spec_file: Path, method: str, steps: int, skip: int, out: Path) -> d
             continue
         now = {name: seconds for name, pid in pids.items() if (seconds := _cpu_seconds(pid)) is not None}
         own = _cpu_seconds(launcher.pid)  # the launcher with every role under it
-        if start is None and step >= skip:
+        if start is None and step >= skip and set(pids) <= set(now) and own is not None:
             start, started_at, start_step = dict(now), time.monotonic(), step
             start["all"] = own or 0.0
-        if start is not None and step > start_step:
+        # the window ends at the last sample that still saw every role of its start alive: once a role has
+        # exited, its CPU time no longer counts under the launcher
+        if start is not None and step > start_step and set(start) - {"all"} <= set(now) and own is not None:
             last, ended_at, end_step = dict(now), time.monotonic(), step
-            last["all"] = own or 0.0
+            last["all"] = own
     if start is None or not last:
         raise SystemExit(f"cell_sizing: the run ended (code {launcher.returncode}) before learner step {skip}")
     wall = ended_at - started_at
+    if any(last[name] < start[name] for name in start if name in last):
+        raise SystemExit("cell_sizing: a role restarted inside the window (its CPU time went down): run it again")
     roles = {name: (last[name] - start[name]) / wall for name in last if name in start and name != "all"}
     total = (last["all"] - start["all"]) / wall
     roles["launcher"] = total - sum(roles.values())  # its own threads: supervision, the recorder, the trackers
@@ -100,9 +104,22 @@ def measure(spec_file: Path, method: str, steps: int, skip: int, out: Path) -> d
     }  # fmt: skip
 
 
-def sizing(result: dict[str, Any], cells: int, budget_steps: int, cores: list[int], nodes: list[int]) -> list[str]:
-    """The lines that say how many cells a node holds and how long the matrix takes on K nodes."""
-    reserved = result["reserved_ray_cpus"]
+def measured_reservation(result: dict[str, Any]) -> dict[str, float]:
+    """launch.actor_cpus and learner_cpus at what the roles used here, rounded up to a twentieth of a core (an
+    actor's and the evaluator's the larger of theirs), and the Ray CPUs a cell then reserves."""
+    roles = result["cores_by_role"]
+    up = lambda cores: max(math.ceil(cores * 20 - 1e-9) / 20, 0.05)  # noqa: E731
+    actor = up(max(v for k, v in roles.items() if k.startswith("actor-") or k == "evaluator"))
+    learner = up(roles["learner"])
+    actors = sum(1 for k in roles if k.startswith("actor-"))
+    evaluator = actor if "evaluator" in roles else 0.0
+    return {"actor_cpus": actor, "learner_cpus": learner, "reserved": actors * actor + learner + evaluator + 0.01}
+
+
+def sizing(result: dict[str, Any], cells: int, budget_steps: int, cores: list[int], nodes: list[int],
+           reserved: float) -> list[str]:  # fmt: skip
+    """The lines that say how many cells a node holds and how long the matrix takes on K nodes when Ray reserves
+    `reserved` CPUs a cell."""
     cell_seconds = budget_steps / result["learner_steps_per_second"]
     lines = [f"one cell here: {result['cell_cores']:.2f} cores of {result['machine_cores']} (ratio "
              f"{result['ratio_to_machine']:.2f}), {result['learner_steps_per_second']:.1f} learner steps/s: "
@@ -133,10 +150,15 @@ def main() -> None:
     budget = spec.budget.learner_steps or args.steps
     for name, value in sorted(result["cores_by_role"].items()):
         print(f"{name:>12}: {value:.2f} cores")
-    lines = sizing(result, cells, budget, args.cores, args.nodes)
+    lines = sizing(result, cells, budget, args.cores, args.nodes, result["reserved_ray_cpus"])
+    fitted = measured_reservation(result)
+    lines.append(f"at launch.actor_cpus={fitted['actor_cpus']:g} launch.learner_cpus={fitted['learner_cpus']:g} "
+                 "(what the roles used here):")  # fmt: skip
+    lines += sizing(result, cells, budget, args.cores, args.nodes, fitted["reserved"])[1:]
     print("\n".join(lines))
     if args.json is not None:
-        args.json.write_text(json.dumps({**result, "cells": cells, "budget_steps": budget, "sizing": lines},
+        args.json.write_text(json.dumps({**result, "cells": cells, "budget_steps": budget, "measured": fitted,
+                                         "sizing": lines},
                                         indent=1) + "\n")  # fmt: skip
 
 

@@ -26,6 +26,10 @@ def test_the_digest_ignores_the_wall_safety_the_demo_paths_and_the_recording_but
     same = load_config(CONFIGS / "gail.yaml", ["launch.max_wall_seconds=99", "replay.demos=/elsewhere/d",
                                                "rerun.record=false"])  # fmt: skip
     assert config_digest(same) == config_digest(base)
+    on_ray = load_config(CONFIGS / "gail.yaml", ["launch.backend=ray", "launch.ray_address=10.0.0.1:6379",
+                                                 "launch.actor_cpus=0.1", "launch.learner_cpus=0.9",
+                                                 "learner.threads=1"])  # fmt: skip
+    assert config_digest(on_ray) == config_digest(base)  # a matrix cell run on Ray is the local run's record
     for change in ("learner.seed=1", "discriminator.learning_rate=3e-4", "launch.max_learner_steps=5",
                    "replay.demo_episodes=5"):  # fmt: skip
         assert config_digest(load_config(CONFIGS / "gail.yaml", [change])) != config_digest(base), change

@@ -41,10 +41,12 @@ _ADDED_AT = {("discriminator", "feature_noise"): 0.0, ("discriminator", "additiv
              ("replay", "branches"): 50, ("replay", "branch_length"): 10}  # fmt: skip
 
 
-# Where a run's roles run (this machine's processes, or Ray workers of a cluster) does not change what it measures:
-# these keys count at their local defaults, so a cell of trail-experiment --backend ray is the local run's record.
+# Where a run's roles run (this machine's processes, or Ray workers of a cluster) and on how many threads do not
+# change what it measures: these keys count at their local defaults, so a cell of trail-experiment --backend ray
+# is the local run's record.
 _WHERE_IT_RUNS = {("launch", "backend"): "local", ("launch", "ray_address"): None, ("launch", "ray_dashboard"): False,
-                  ("launch", "actor_cpus"): 1.0, ("launch", "learner_cpus"): 1.0}  # fmt: skip
+                  ("launch", "actor_cpus"): 1.0, ("launch", "learner_cpus"): 1.0,
+                  ("learner", "threads"): None}  # fmt: skip
 
 
 def config_digest(config: Config) -> str:

@@ -11,6 +11,7 @@ loopback only with token authentication, for as many CPUs as this machine has.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import secrets
 from typing import Any
@@ -27,9 +28,14 @@ class RayCells:
     cpus: float
     owned: bool
 
-    def overrides(self) -> list[str]:
-        """What turns a cell's trail-launch into a run on this cluster."""
-        return ["launch.backend=ray", f"launch.ray_address={self.address}"]
+    def overrides(self, config: Config) -> list[str]:
+        """What turns a cell's trail-launch into a run on this cluster. Its learner's torch threads follow its CPU
+        reservation: by default a learner takes every core its node's other roles leave, as many times over as
+        the node holds cells."""
+        where = ["launch.backend=ray", f"launch.ray_address={self.address}"]
+        if config.learner.threads is None:
+            where.append(f"learner.threads={max(1, math.floor(config.launch.learner_cpus))}")
+        return where
 
     def close(self) -> None:
         import ray

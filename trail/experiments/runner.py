@@ -224,7 +224,7 @@ class ExperimentRunner:
         logs.mkdir(parents=True, exist_ok=True)
         name = f"{plan.run.task.replace('/', '-')}_{plan.run.method.name}_seed{plan.run.seed}.log"
         log = open(logs / name, "a")  # noqa: SIM115 (closed when the run ends)
-        command = launch_command(plan, demos, self.cells.overrides() if self.cells is not None else ())
+        command = launch_command(plan, demos, self.cells.overrides(plan.config) if self.cells is not None else ())
         log.write(f"$ {' '.join(command)}\n")
         log.flush()
         # Its own session: a terminal's Ctrl-C reaches only this process, which stops the runs in order. A driver
