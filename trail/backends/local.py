@@ -15,18 +15,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from trail.backends.roles import EvaluatorSpec, LearnerSpec, RoleSpec, actor_spec, run_role
 from trail.backends.supervision import Supervisor
 from trail.config import Config
 from trail.proclog import clear_failure
 from trail.rundir import RunDir
 from trail.status import StatusDisplay
-
-
-def process_seed(base: int, role: int, start: int) -> int:
-    """An independent seed stream per (run seed, actor id, start count)."""
-    return int(np.random.SeedSequence([base, role, start]).generate_state(1)[0])
 
 
 def _exit_reason(code: int | None) -> str:
@@ -63,9 +57,9 @@ class LocalLauncher(Supervisor):
         self.tracking: Any = None
 
     # ---- processes --------------------------------------------------------------------------------------
-    def _start(self, name: str, target: Any, args: tuple) -> None:
+    def _start(self, name: str, spec: RoleSpec) -> None:
         clear_failure(self.run.logs, name)
-        process = self.context.Process(target=target, args=args, name=name, daemon=False)
+        process = self.context.Process(target=run_role, args=(spec,), name=name, daemon=False)
         process.start()
         self.children[name] = _Child(name, process, time.monotonic())
         self.started_at[name] = time.time()
@@ -75,27 +69,19 @@ class LocalLauncher(Supervisor):
         self.run.write_state(self.state)
 
     def _start_actor(self, actor_id: int) -> None:
-        from trail.actors.actor import EPISODES_PER_START, actor_process  # start s uses the ids from s * that
-
         name = f"actor-{actor_id}"
-        start = self.starts.get(name, 0)
-        seed = process_seed(self.config.launch.seed, actor_id, start)
-        args = (self.config, actor_id, self.replay.handle, self.params.handle, None, seed, None, self.stop,
-                str(self.run.path), start * EPISODES_PER_START)  # fmt: skip
-        self._start(name, actor_process, args)
+        spec = actor_spec(self.config, actor_id, self.starts.get(name, 0), self.replay.handle, self.params.handle,
+                          self.stop, str(self.run.path))  # fmt: skip
+        self._start(name, spec)
 
     def _start_evaluator(self) -> None:
-        from trail.actors.evaluator import evaluator_process
-
-        self._start("evaluator", evaluator_process, (self.config, str(self.run.path), self.params.handle, self.stop))
+        self._start("evaluator", EvaluatorSpec(self.config, str(self.run.path), self.params.handle, self.stop))
 
     def _start_learner(self, spaces: tuple[Any, Any]) -> None:
-        from trail.learner.process import learner_process
-
         resume = None if self.resume_from is None else str(self.resume_from)
-        args = (self.config, str(self.run.path), spaces, self.replay.handle, self.params.handle, resume, self.stop,
-                self.done, self.actors_stopped)  # fmt: skip
-        self._start("learner", learner_process, args)
+        spec = LearnerSpec(self.config, str(self.run.path), spaces, self.replay.handle, self.params.handle, resume,
+                           self.stop, self.done, self.actors_stopped)  # fmt: skip
+        self._start("learner", spec)
 
     # ---- the run ----------------------------------------------------------------------------------------
     def _on_signal(self, signum: int, frame: object) -> None:

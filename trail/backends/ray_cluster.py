@@ -17,7 +17,6 @@ fresh seed stream, as the local launcher does.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import logging
 import os
 import time
@@ -205,18 +204,12 @@ class RayReplayHandle:
 # ---- workers --------------------------------------------------------------------------------------------
 @ray.remote
 class RoleWorker:
-    """A Ray actor process that runs one role's entry point (`module:function`) until it returns."""
+    """A Ray actor process that runs one role's entry point (its `trail.backends.roles` spec) until it returns."""
 
     def pid(self) -> int:
         return os.getpid()
 
-    def run(self, target: str, args: tuple) -> None:
-        module, _, function = target.partition(":")
-        getattr(importlib.import_module(module), function)(*args)
+    def run(self, spec: Any) -> None:
+        from trail.backends.roles import run_role
 
-
-ROLES = {
-    "actor": "trail.actors.actor:actor_process",
-    "evaluator": "trail.actors.evaluator:evaluator_process",
-    "learner": "trail.learner.process:learner_process",
-}
+        run_role(spec)

@@ -20,9 +20,7 @@ import ray
 from ray.util.placement_group import placement_group, remove_placement_group
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy, PlacementGroupSchedulingStrategy
 
-from trail.backends.local import process_seed
 from trail.backends.ray_cluster import (
-    ROLES,
     Flags,
     ParameterServer,
     RayEvent,
@@ -31,6 +29,7 @@ from trail.backends.ray_cluster import (
     ReplayOwner,
     RoleWorker,
 )
+from trail.backends.roles import EvaluatorSpec, LearnerSpec, RoleSpec, actor_spec
 from trail.backends.supervision import Supervisor
 from trail.config import Config
 from trail.proclog import clear_failure
@@ -161,7 +160,7 @@ class RayLauncher(Supervisor):
         self.workers[name] = worker
         return worker
 
-    def _start(self, name: str, role: str, args: tuple) -> None:
+    def _start(self, name: str, spec: RoleSpec) -> None:
         clear_failure(self.run.logs, name)
         self.starts[name] = self.starts.get(name, 0) + 1
         worker = self.workers[name]
@@ -169,23 +168,19 @@ class RayLauncher(Supervisor):
             self.pids[name] = ray.get(worker.pid.remote(), timeout=300)
         except Exception:  # not placed in time, or died at once: the supervision loop sees its `run` fail
             self.pids.pop(name, None)
-        self.calls[name] = worker.run.remote(ROLES[role], args)
+        self.calls[name] = worker.run.remote(spec)
         self.started_at[name] = time.time()
         self.run.write_processes(self.pids)
         self.state["starts"] = self.starts
         self.run.write_state(self.state)
 
     def _start_actor(self, actor_id: int) -> None:
-        from trail.actors.actor import EPISODES_PER_START  # start s uses the episode ids from s * that
-
         name = f"actor-{actor_id}"
-        start = self.starts.get(name, 0)
-        seed = process_seed(self.config.launch.seed, actor_id, start)
         if name not in self.workers:
             self._worker(name, {"num_cpus": self.config.launch.actor_cpus, **self._actor_placement(actor_id)})
-        args = (self.config, actor_id, self.replay, self.params, None, seed, None, self.stop, self._run_dir,
-                start * EPISODES_PER_START)  # fmt: skip
-        self._start(name, "actor", args)
+        spec = actor_spec(self.config, actor_id, self.starts.get(name, 0), self.replay, self.params, self.stop,
+                          self._run_dir)  # fmt: skip
+        self._start(name, spec)
 
     def _actor_placement(self, actor_id: int) -> dict[str, Any]:
         """Ray options that keep actor `actor_id` off the learner's node (`launch.actor_placement: apart`):
@@ -201,14 +196,13 @@ class RayLauncher(Supervisor):
     def _start_evaluator(self) -> None:
         if "evaluator" not in self.workers:
             self._worker("evaluator", {"num_cpus": self.config.launch.actor_cpus})
-        self._start("evaluator", "evaluator", (self.config, self._run_dir, self.params, self.stop))
+        self._start("evaluator", EvaluatorSpec(self.config, self._run_dir, self.params, self.stop))
 
     def _start_learner(self, spaces: tuple[Any, Any]) -> None:
         self._worker("learner", self.learner_options)
         resume = None if self.resume_from is None else str(self.resume_from)
-        args = (self.config, self._run_dir, spaces, self.replay, self.params, resume, self.stop, self.done,
-                self.actors_stopped)  # fmt: skip
-        self._start("learner", "learner", args)
+        self._start("learner", LearnerSpec(self.config, self._run_dir, spaces, self.replay, self.params, resume,
+                                           self.stop, self.done, self.actors_stopped))  # fmt: skip
 
     @property
     def _run_dir(self) -> str:
