@@ -7,7 +7,7 @@ expert = 1 and agent = 0. No function here holds state, reads a clock or touches
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -16,6 +16,12 @@ from torch import Tensor
 from trail.sections import ConstraintLoss, ConstraintRule
 
 Metrics = dict[str, Tensor]
+
+
+def _one_of(names: tuple[str, ...]) -> str:
+    """`'a', 'b' or 'c'`: the names a value may take (from the Literal types of trail.sections, named once)."""
+    quoted = [f"'{name}'" for name in names]
+    return f"{', '.join(quoted[:-1])} or {quoted[-1]}" if len(quoted) > 1 else quoted[0]
 
 
 def categorical_projection(next_probs: Tensor, rewards: Tensor, discounts: Tensor, atoms: Tensor) -> Tensor:
@@ -193,7 +199,7 @@ def constraint_violated(
             return (expert.mean() >= agent.mean()).float()
         if rule == "auc":
             return ((ranking_auc(constraint_expert_logits, constraint_agent_logits) - 0.5).abs() > AUC_MARGIN).float()
-    raise ValueError(f"constraint_rule {rule!r}: expected 'accuracy', 'score_gap' or 'auc'")
+    raise ValueError(f"constraint_rule {rule!r}: expected {_one_of(get_args(ConstraintRule))}")
 
 
 def trail_constraint_term(
@@ -224,8 +230,7 @@ def trail_constraint_term(
     elif constraint_loss == "pairwise":
         term = 0.5 * (we + wa) * pairwise_log_cosh(ce, ca)
     else:
-        raise ValueError(f"constraint_loss {constraint_loss!r}: expected 'reversed', 'flipped_labels', 'symmetric' or "
-                         "'pairwise'")  # fmt: skip
+        raise ValueError(f"constraint_loss {constraint_loss!r}: expected {_one_of(get_args(ConstraintLoss))}")
     return violated * term
 
 

@@ -24,3 +24,11 @@ def add_set_argument(parser: argparse.ArgumentParser, dest: str, help: str) -> N
     """The repeatable ``--set KEY=VALUE`` option every command has, collected into ``dest``."""
     text = f"{help} (repeatable)"
     parser.add_argument("--set", dest=dest, action="append", default=[], metavar="KEY=VALUE", help=text)
+
+
+def check_episode_counts(episodes: int, holdout: int) -> None:
+    """The ``--episodes`` and ``--holdout`` counts the commands that record demonstrations take (ValueError)."""
+    if episodes < 1:
+        raise ValueError(f"--episodes {episodes}: expected at least 1")
+    if holdout < 0:
+        raise ValueError(f"--holdout {holdout}: expected 0 or more")

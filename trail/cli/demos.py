@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-from trail.cli.common import Parser, UsageError, add_set_argument
+from trail.cli.common import Parser, UsageError, add_set_argument, check_episode_counts
 
 PROG = "trail-demos"
 Track = Callable[[str, int], Callable[[int, int], None]]  # (label, episodes wanted) -> progress callback
@@ -80,10 +80,7 @@ def parse_variant(sets: Sequence[str]) -> dict[str, Any]:
 
 
 def _check_counts(args: argparse.Namespace) -> None:
-    if args.episodes < 1:
-        raise ValueError(f"--episodes {args.episodes}: expected at least 1")
-    if args.holdout < 0:
-        raise ValueError(f"--holdout {args.holdout}: expected 0 or more")
+    check_episode_counts(args.episodes, args.holdout)
     if args.workers < 1:
         raise ValueError(f"--workers {args.workers}: expected at least 1")
 

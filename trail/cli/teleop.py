@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from trail.cli.common import Parser, UsageError, add_set_argument
+from trail.cli.common import Parser, UsageError, add_set_argument, check_episode_counts
 from trail.cli.demos import parse_variant
 
 PROG = "trail-teleop"
@@ -52,10 +52,7 @@ def parser() -> argparse.ArgumentParser:
 
 
 def _check(args: argparse.Namespace) -> None:
-    if args.episodes < 1:
-        raise ValueError(f"--episodes {args.episodes}: expected at least 1")
-    if args.holdout < 0:
-        raise ValueError(f"--holdout {args.holdout}: expected 0 or more")
+    check_episode_counts(args.episodes, args.holdout)
     if args.token is not None and (len(args.token) < 16 or not args.token.isascii() or not args.token.isprintable()
                                    or any(c in args.token for c in " &#%?/")):  # fmt: skip
         raise ValueError(f"--token {args.token!r}: expected at least 16 printable ASCII characters, none of ' &#%?/'")
