@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 class UsageError(Exception):
     """A command-line mistake: printed as one line, exit code 2."""
+
+
+def fail(prog: str, error: BaseException | str, code: int = 2) -> int:
+    """Print `error` as the command's one line on stderr and return its exit code (2: the command line's fault)."""
+    print(f"{prog}: error: {error}", file=sys.stderr)
+    return code
 
 
 class Parser(argparse.ArgumentParser):

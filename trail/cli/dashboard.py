@@ -12,7 +12,7 @@ import urllib.parse
 from collections.abc import Sequence
 from pathlib import Path
 
-from trail.cli.common import Parser, UsageError
+from trail.cli.common import Parser, UsageError, fail
 
 PROG = "trail-dashboard"
 
@@ -104,8 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser().parse_args(argv)
         runs = _check(args)
     except UsageError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     from trail.recording import RECORDING_FILE, write_comparison
 
     with tempfile.TemporaryDirectory(prefix="trail-dashboard-") as scratch:
@@ -120,8 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             return serve(command)
         except FileNotFoundError as error:
-            print(f"{PROG}: error: {error}", file=sys.stderr)
-            return 2
+            return fail(PROG, error)
 
 
 if __name__ == "__main__":

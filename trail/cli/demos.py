@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-from trail.cli.common import Parser, UsageError, add_set_argument, check_episode_counts
+from trail.cli.common import Parser, UsageError, add_set_argument, check_episode_counts, fail
 
 PROG = "trail-demos"
 Track = Callable[[str, int], Callable[[int, int], None]]  # (label, episodes wanted) -> progress callback
@@ -129,8 +129,7 @@ def _preview(task: str, variant: dict[str, Any], path: str) -> int:
     try:
         render_preview([(task, variant)], Path(path))
     except OSError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     print(f"{PROG}: wrote preview {path}", flush=True)
     return 0
 
@@ -145,8 +144,7 @@ def _merge(sources: Sequence[str], dataset_id: str, out: str | None, force: bool
         counts = [demos.count_episodes(source, root) for source in sources]
         merge_datasets(sources, dataset_id, root, force=force)
     except demos.DemoError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
@@ -162,8 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         variant = parse_variant(args.sets)
         _check_counts(args)
     except (UsageError, ValueError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     if args.merge is not None:
         return _merge(args.merge, args.into, args.out, args.force)
 
@@ -183,8 +180,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for dataset_id, _, _ in wanted:
             demos.check_writable(dataset_id, root, args.force)
     except (TaskError, demos.DemoError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
 
     start = time.monotonic()
     try:
@@ -207,8 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 dataset_id, recording.episodes, root, task=args.task, variant=variant, force=args.force, metadata=extra
             )
     except demos.DemoError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 1
+        return fail(PROG, error, 1)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from trail.config import Config
     from trail.rundir import RunDir
 
-from trail.cli.common import Parser, UsageError, add_checkpoint_argument, add_set_argument
+from trail.cli.common import Parser, UsageError, add_checkpoint_argument, add_set_argument, fail
 from trail.video import VIDEO_FPS
 
 PROG = "trail-eval"
@@ -220,8 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser().parse_args(argv)
         _check_args(args)
     except UsageError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
 
     # torch, MuJoCo and Minari load only now, so --help and usage errors stay fast.
     from trail.config import ConfigError
@@ -235,8 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         config, evaluated = _run_config(args, run)
         return _evaluate(args, run, config, evaluated)
     except (UsageError, ConfigError, RunDirError, TaskError, CheckpointError, UserTaskError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130

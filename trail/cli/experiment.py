@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from trail.cli.common import Parser, UsageError, add_set_argument
+from trail.cli.common import Parser, UsageError, add_set_argument, fail
 
 if TYPE_CHECKING:
     from trail.experiments.archive import Archive
@@ -187,8 +187,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.out:
             _check_stored(out, spec)
     except (UsageError, SpecError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     from trail.experiments.report import write_report
 
     archive = None if args.fresh else _archive(args, spec, out if args.report else None)
@@ -202,8 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         plans = [plan_run(spec, run, archive) for run in spec.runs(out)]
     except SpecError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     if args.dry_run:
         for plan in plans:
             if plan.action == "skip":

@@ -7,7 +7,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from trail.cli.common import Parser, UsageError, add_checkpoint_argument
+from trail.cli.common import Parser, UsageError, add_checkpoint_argument, fail
 
 PROG = "trail-export"
 
@@ -74,8 +74,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not Path(args.run_dir).is_dir():
             raise UsageError(f"--run-dir {args.run_dir}: no such directory")
     except UsageError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
 
     from trail.config import ConfigError
     from trail.export import ExportError
@@ -87,8 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         written = export(args)
     except (UsageError, ConfigError, RunDirError, CheckpointError, ExportError, TaskError, UserTaskError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     print(f"wrote {out} and {written}")
     return 0
 

@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from trail.cli.common import Parser, UsageError, add_set_argument
+from trail.cli.common import Parser, UsageError, add_set_argument, fail
 from trail.config import Config, ConfigError, config_to_yaml, load_config
 from trail.rundir import RunDir, RunDirError
 
@@ -97,8 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
     except UsageError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     overrides = list(args.overrides)
     if args.actors is not None:
         overrides.append(f"launch.actors={args.actors}")
@@ -115,8 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         run = RunDir(path)
         config = run.read_config(overrides) if args.resume is not None else load_config(args.config, overrides)
     except (ConfigError, UsageError, RunDirError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     if args.print_config:
         sys.stdout.write(config_to_yaml(config))
         return 0
@@ -153,8 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         check_actors(config)
     except ValueError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     notes: list[str] = []  # said once the display is up
     try:
         if config.replay.demos is not None:  # a named dataset must exist before the run dir is touched
@@ -171,8 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         run.prepare(resume=args.resume is not None, force=args.force)
         lock = lock or run.lock()
     except (RunDirError, DemoError, UserTaskError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     try:
         code, reason = _run(args, config, run, state, resume_from, notes)
     except OSError as error:  # a full disk under the launcher's own files: the roles are stopped by now

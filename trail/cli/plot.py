@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from trail.cli.common import Parser, UsageError
+from trail.cli.common import Parser, UsageError, fail
 
 PROG = "trail-plot"
 METRIC_CHOICES = ("eval_return", "eval_success")
@@ -68,8 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser().parse_args(argv)
         size = _check_args(args)
     except UsageError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
 
     from trail.plotting import PlotError, group_curves, load_curve, plot_curves
     from trail.rundir import RunDirError
@@ -81,8 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: error: {error.name or error}: not installed (pip install matplotlib)", file=sys.stderr)
         return 2
     except (PlotError, RunDirError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     except OSError as error:
         print(f"{PROG}: error: cannot write {args.out}: {error.strerror or error}", file=sys.stderr)
         return 2

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from trail.cli.common import Parser, UsageError, add_set_argument, check_episode_counts
+from trail.cli.common import Parser, UsageError, add_set_argument, check_episode_counts, fail
 from trail.cli.demos import parse_variant
 
 PROG = "trail-teleop"
@@ -85,8 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         variant = parse_variant(args.sets)
         _check(args)
     except (UsageError, ValueError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
 
     from trail.tasks import demos
     from trail.tasks.registry import TaskError, resolve
@@ -105,16 +104,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             spacemouse = SpaceMouse.open()
     except (TaskError, demos.DemoError, ValueError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
 
     # The env renders on this one thread for the whole session (a GL context belongs to its thread).
     env_thread = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="teleop-env")
     try:
         session = env_thread.submit(TeleopSession, args.task, variant, wanted, root, view_size=args.view_size).result()
     except (TaskError, demos.DemoError, ValueError) as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     # Ctrl-C stops the session even where it was started with SIGINT ignored (a script's background job).
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)

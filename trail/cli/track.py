@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from trail.cli.common import Parser, UsageError
+from trail.cli.common import Parser, UsageError, fail
 from trail.sections import TrackingConfig, mlflow_target_problem
 
 PROG = "trail-track"
@@ -151,8 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "write into its own directory)")  # fmt: skip
         runs = [run for given in args.dirs if not is_archive(Path(given)) for run in run_dirs(Path(given))]
     except UsageError as error:
-        print(f"{PROG}: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
 
     from trail.config import ConfigError
     from trail.experiments.spec import SpecError
