@@ -34,26 +34,10 @@ from typing import Any
 
 import websocket
 
+from trail.testing import free_port, get
+
 MOTION_KEYS = ("KeyW", "KeyS", "KeyA", "KeyD", "KeyR", "KeyF", "KeyQ", "KeyE")
 _KEY_NAMES = {"Space": (" ", 32), "Enter": ("Enter", 13), "Backspace": ("Backspace", 8), "Escape": ("Escape", 27)}
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def get(url: str, deadline: float) -> bytes:
-    """GET `url`, retrying until it answers or `deadline` (time.monotonic) passes."""
-    while True:
-        try:
-            with urllib.request.urlopen(url, timeout=2) as response:
-                return response.read()
-        except OSError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
 
 
 def listening_addresses(port: int) -> set[str]:

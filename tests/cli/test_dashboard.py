@@ -6,11 +6,9 @@ import base64
 import io
 import json
 import shutil
-import socket
 import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +19,7 @@ from tests.extras import reason
 from trail.cli.dashboard import main, run_names, viewer_command, web_url
 from trail.recording import RECORDING_FILE, RunRecorder
 from trail.synthetic import synthetic_run
+from trail.testing import free_port, get
 
 
 def test_usage_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
@@ -51,23 +50,6 @@ def test_viewer_command_serves_the_recording_on_localhost_with_web(tmp_path):
     assert web_url(9091, 9877) == "http://127.0.0.1:9091/?url=rerun%2Bhttp://127.0.0.1:9877/proxy"
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def _get(url: str, deadline: float) -> bytes:
-    while True:
-        try:
-            with urllib.request.urlopen(url, timeout=2) as response:
-                return response.read()
-        except OSError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.3)
-
-
 def _processes_mentioning(text: str) -> list[int]:
     found = []
     for proc in Path("/proc").iterdir():
@@ -91,7 +73,7 @@ def screenshot_dashboard(run: Path, out: Path, width: int = 1600, height: int = 
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip(reason("chromium"))
-    port, grpc_port, devtools = _free_port(), _free_port(), _free_port()
+    port, grpc_port, devtools = free_port(), free_port(), free_port()
     command = [sys.executable, "-m", "trail.cli.dashboard", str(run), "--web", "--port", str(port),
                "--grpc-port", str(grpc_port)]  # fmt: skip
     browser_command = [chromium, "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
@@ -101,8 +83,8 @@ def screenshot_dashboard(run: Path, out: Path, width: int = 1600, height: int = 
     browser = subprocess.Popen(browser_command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + timeout
     try:
-        _get(f"http://127.0.0.1:{port}/", deadline)  # the web viewer is up
-        pages = json.loads(_get(f"http://127.0.0.1:{devtools}/json", deadline))
+        get(f"http://127.0.0.1:{port}/", deadline)  # the web viewer is up
+        pages = json.loads(get(f"http://127.0.0.1:{devtools}/json", deadline))
         page = next(p for p in pages if p["type"] == "page")
         connection = websocket.create_connection(page["webSocketDebuggerUrl"], timeout=60)
         calls = iter(range(1, 1_000_000))

@@ -19,6 +19,7 @@ import websocket
 from trail.cli.teleop import main
 from trail.tasks import demos
 from trail.teleop.server import decode_frame
+from trail.testing import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("teleop_latency", ROOT / "benchmarks" / "teleop_latency.py")
@@ -29,12 +30,6 @@ listening_addresses = _benchmark.listening_addresses  # /proc/net/tcp, shared wi
 LENGTH = 40  # 2 s at 20 Hz: a closed page is seen long before the episode could end
 TRAIN = f"trail/jaco-lift-episode_length{LENGTH}/teleop-v0"
 TOKEN = "test-token-0123456789abcdef"
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def _start(out: Path, port: int) -> subprocess.Popen:
@@ -83,7 +78,7 @@ def _until(ws: websocket.WebSocket, state: str) -> tuple[dict, list[float]]:
 
 
 def test_usage_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
-    port = _free_port()
+    port = free_port()
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", port))
         taken.listen()
@@ -92,7 +87,7 @@ def test_usage_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
     assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--episodes", "0"]) == 2
     assert main(["--task", "jaco/lift"]) == 2
     (tmp_path / "trail/jaco-lift/teleop-v0").mkdir(parents=True)
-    assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--port", str(_free_port())]) == 2
+    assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--port", str(free_port())]) == 2
     assert main(["--task", "jaco/lift", "--out", str(tmp_path), "--force", "--token", "short"]) == 2
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 6 and all(line.startswith("trail-teleop: error: ") for line in lines), lines
@@ -103,7 +98,7 @@ def test_usage_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
 
 
 def test_a_session_runs_in_real_time_pauses_when_the_page_goes_and_resumes_after_an_interrupt(tmp_path):
-    port = _free_port()
+    port = free_port()
     server = _start(tmp_path, port)
     try:
         ws = _connect(port, server)
@@ -183,7 +178,7 @@ def _ws_status(port: int, query: str, **options) -> int:
 
 def test_only_the_servers_own_page_with_its_token_gets_in(tmp_path):
     """Cross-site websocket hijacking and DNS rebinding: a foreign Origin or Host, or no token, gets 403."""
-    port = _free_port()
+    port = free_port()
     server = _start(tmp_path, port)
     try:
         _connect(port, server).close()
