@@ -33,6 +33,7 @@ class ActorSpec:
     stop: Any
     run_dir: str
     episode_offset: int
+    steps: int | None = None  # env steps to run; None: until `stop` (a launcher's actors)
 
 
 @dataclasses.dataclass(frozen=True)
