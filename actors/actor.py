@@ -314,10 +314,10 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
     ``logs/actor-<id>.log``, appends its rows to metrics.jsonl and leaves Ctrl-C to the launcher (which sets
     `stop`).
     """
+    from trail.envs import env_from_config
     from trail.lifeline import Heartbeat, become_role
     from trail.metrics import MetricsWriter
     from trail.rundir import RunDir
-    from trail.tasks.factory import env_from_config
 
     torch.set_num_threads(1)  # one core per actor; the learner gets the rest
     writer, log, beat = None, None, None

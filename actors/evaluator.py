@@ -23,12 +23,12 @@ import torch
 
 from trail.actors.actor import ActingNetworks
 from trail.config import Config, demos_look_different, uses_discriminator
+from trail.demos.replays import LateFrames, late_frames, paired_frames
 from trail.lifeline import Heartbeat, alive_file, become_role
 from trail.media import EVAL_EPISODE, spaced_indices
 from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
 from trail.saliency import discriminator_saliency
-from trail.tasks.replays import LateFrames, late_frames, paired_frames
 from trail.video import VIDEO_FPS
 
 log = logging.getLogger(__name__)
@@ -297,12 +297,12 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     Ignores SIGINT (the launcher handles Ctrl-C and sets `stop`); logs to logs/evaluator.log and writes its
     rows to metrics.jsonl.
     """
+    from trail.demos.datasets import load_demos
+    from trail.envs import env_from_config
     from trail.media import save_media
     from trail.metrics import MetricsWriter
     from trail.proclog import record_failure, setup_process_logging
     from trail.rundir import RunDir, RunDirError
-    from trail.tasks.datasets import load_demos
-    from trail.tasks.factory import env_from_config
 
     become_role()
     torch.set_num_threads(1)

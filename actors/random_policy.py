@@ -19,9 +19,9 @@ import gymnasium as gym
 import numpy as np
 
 from trail.config import Config
+from trail.demos.replays import LateFrames
+from trail.envs import env_from_config
 from trail.replay.client import episode_chunks
-from trail.tasks.factory import env_from_config
-from trail.tasks.replays import LateFrames
 
 RANDOM_EPISODE_BASE = -(1 << 40)  # random-policy episode ids: negative, apart from demos (-1, -2, ...)
 
@@ -106,7 +106,7 @@ def demo_branches(config: Config, demos: str, count: int, seed: int) -> list[Bra
     actions from its reset seed up to t in each setting, then take `replay.branch_length` uniformly random
     actions, the same in both, keeping the frames from t on. The sets then hold states from the whole task
     region, where the agent's reward is decided, and differ only in looks."""
-    from trail.tasks.datasets import load_demos
+    from trail.demos.datasets import load_demos
 
     episodes = load_demos(demos, config.env)
     rng = np.random.default_rng(seed)

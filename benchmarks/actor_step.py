@@ -31,9 +31,9 @@ import torch
 
 from trail.actors.actor import ActingNetworks, Actor
 from trail.config import load_config
+from trail.envs import env_from_config
 from trail.params import SharedParameters
 from trail.replay.client import LocalReplay
-from trail.tasks.factory import env_from_config
 
 DEFAULTS = ("replay.capacity=20000",)
 PARTS = ("act", "score", "env", "insert")

@@ -47,12 +47,12 @@ import torch
 
 from trail.actors.actor import Actor, actor_process, env_seeds
 from trail.config import Config, constraint_set_size, load_config
+from trail.demos.record import record
+from trail.envs import env_from_config
 from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
 from trail.params import SharedParameters
 from trail.replay.client import LocalReplay
-from trail.tasks.demos import record
-from trail.tasks.factory import env_from_config
 
 DEFAULTS = ("learner.batch_size=64", "replay.min_size=500", "replay.capacity=20000")
 PARTS = ("act", "score", "env", "insert")

@@ -27,8 +27,8 @@ import ray  # noqa: E402
 from trail.actors.actor import ActingNetworks  # noqa: E402
 from trail.backends.ray_cluster import ParameterServer, RayParametersHandle, RemoteReplay, ReplayOwner  # noqa: E402
 from trail.config import load_config  # noqa: E402
+from trail.envs import env_from_config  # noqa: E402
 from trail.replay.client import episode_chunks  # noqa: E402
-from trail.tasks.factory import env_from_config  # noqa: E402
 
 
 def timed(fn, repeats: int) -> float:

@@ -135,9 +135,9 @@ class LearnerRun:
 def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], replay_handle: Any, params_handle: Any,
                     resume_from: str | None, stop: Any, done: Any, actors_stopped: Any) -> None:  # fmt: skip
     """Spawn entry point: sets `done` when the step budget is reached, checkpoints once `actors_stopped`."""
+    from trail.demos.datasets import load_demos
     from trail.proclog import record_failure, setup_process_logging
     from trail.rundir import RunDir
-    from trail.tasks.datasets import load_demos
 
     become_role()
     torch.set_num_threads(learner_threads(config))

@@ -172,7 +172,7 @@ class LocalReplay:
 
     def add_demonstrations_from(self, datasets: Iterable[str], root: str | None = None) -> int:
         """Fill the demo table from Minari datasets written by `trail-demos` (ids or directories)."""
-        from trail.tasks.demos import load_episodes  # Minari is only imported when demos are asked for
+        from trail.demos.loading import load_episodes  # Minari is only imported when demos are asked for
 
         return self.add_demonstrations(e for dataset in datasets for e in load_episodes(dataset, root))
 

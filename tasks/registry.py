@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -90,26 +91,22 @@ def _check_variant(variant: dict[str, Any]) -> None:
         raise TaskError(f"seeded_from={seeded!r}: expected a Minari dataset id or directory")
 
 
-def make(name: str, *, seed: int | None = None, **variant: Any) -> gym.Env:
-    """A task env: `name` from `names()`, `seed` for its first reset, options such as `distractors=2`."""
+def make(name: str, *, seed: int | None = None, initial_states: Sequence[dict[str, Sequence[float]]] | None = None,
+         **variant: Any) -> gym.Env:  # fmt: skip
+    """A task env: `name` from `names()`, `seed` for its first reset, options such as `distractors=2`;
+    `initial_states` (prop -> pose) are what its resets cycle through instead of sampling props."""
     workspace, task, options = resolve(name, variant)
-    seeded_from = options.pop("seeded_from", None)
-    initial_states = None
-    if seeded_from is not None:
-        from trail.tasks.demos import load_initial_states  # Minari is only imported when asked for
-
-        initial_states = load_initial_states(seeded_from)
+    if options.pop("seeded_from", None) is not None:
+        raise TaskError(f"{name} with seeded_from: a dataset's initial states are read by trail.envs.make_task "
+                        "(or gymnasium.make of the task's id), expected initial_states here")  # fmt: skip
     return ManipulationEnv(
         TASKS[task], WORKSPACES[workspace], name=name, seed=seed, initial_states=initial_states, **options
     )
 
 
-def _entry_point(task_name: str, **kwargs: Any) -> gym.Env:
-    return make(task_name, **kwargs)
-
-
 def register() -> None:
-    """Register every task as a gymnasium id (`trail/JacoLift-v0`, ...); safe to call twice."""
+    """Register every task as a gymnasium id (`trail/JacoLift-v0`, ...); safe to call twice. The entry point
+    is the env factory's, which reads a `seeded_from` dataset (a name, so registering imports nothing)."""
     for name in names():
         if gym_id(name) not in gym.registry:
-            gym.register(gym_id(name), entry_point=_entry_point, kwargs={"task_name": name})
+            gym.register(gym_id(name), entry_point="trail.envs:make_task", kwargs={"name": name})

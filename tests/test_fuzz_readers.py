@@ -38,6 +38,11 @@ from tests.fuzzing import (
 )
 from tests.replay.tables import make_replay
 from trail.config import ConfigError, load_config, validate_config
+from trail.demos.episodes import DemoError
+from trail.demos.loading import load_episodes
+from trail.demos.record import record_episode
+from trail.demos.store import write_dataset
+from trail.envs import env_from_config
 from trail.experiments.analysis import EVALUATION_KEYS, demo_score_curve, summarize_run
 from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
 from trail.learner.checkpoint import (
@@ -55,8 +60,6 @@ from trail.plotting import PlotError, load_curve
 from trail.recording import RecordingError, check_recording, recording_stream
 from trail.replay import ReplayCheckpointError, load_replay, save_replay
 from trail.rundir import RunDir, RunDirError
-from trail.tasks import demos
-from trail.tasks.factory import env_from_config
 from trail.teleop.session import Staging
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,8 +136,8 @@ def sample(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, obj
     env.close()
     learner.steps = 10
     save_checkpoint(run.checkpoints, {"learner": learner.state_dict()})
-    episode = demos.record_episode(TASK, 0, VARIANT)
-    train = demos.write_dataset("trail/fuzz/expert-v0", [episode], root / "datasets", task=TASK, variant=VARIANT)
+    episode = record_episode(TASK, 0, VARIANT)
+    train = write_dataset("trail/fuzz/expert-v0", [episode], root / "datasets", task=TASK, variant=VARIANT)
     shutil.copytree(train, root / "dataset")
     end = {"reason": "done", "complete": True, "learner_step": 10}
     run.write_state({"demos": {"train": str(root / "dataset"), "holdout": None}, "wall_seconds": 12.0,
@@ -167,12 +170,12 @@ READERS = [
     Reader("config.yaml", "config.yaml", lambda d: load_config(d / "config.yaml"), ConfigError, yaml_content),
     Reader("experiment spec", "spec.yaml", _spec, SpecError, yaml_content),
     Reader("metrics.jsonl", "metrics.jsonl", _metrics, PlotError, jsonl_content),
-    Reader("Minari HDF5", _data_file("main_data.hdf5"), lambda d: demos.load_episodes(d / "dataset"), demos.DemoError,
+    Reader("Minari HDF5", _data_file("main_data.hdf5"), lambda d: load_episodes(d / "dataset"), DemoError,
            hdf5_content),
-    Reader("Minari metadata", _data_file("metadata.json"), lambda d: demos.load_episodes(d / "dataset"),
-           demos.DemoError, json_content),
+    Reader("Minari metadata", _data_file("metadata.json"), lambda d: load_episodes(d / "dataset"),
+           DemoError, json_content),
     Reader("teleop staging", ".trail-teleop/trail--fuzz--teleop-v0/train/episode-00000.npz",
-           lambda d: Staging(d, "trail/fuzz/teleop-v0").load("train"), demos.DemoError, npz_content),
+           lambda d: Staging(d, "trail/fuzz/teleop-v0").load("train"), DemoError, npz_content),
     Reader(".rrd", "recording.rrd", lambda d: check_recording(d / "recording.rrd"), RecordingError, no_content),
 ]  # fmt: skip
 BY_NAME = {reader.name: reader for reader in READERS}
@@ -285,8 +288,5 @@ def test_the_valid_files_read_back(sample):
             load_replay(replay, root / reader.file)
         else:
             reader.read(root)
-    assert (
-        len(demos.load_episodes(root / "dataset")) == 1
-        and len(Staging(root, "trail/fuzz/teleop-v0").load("train")) == 1
-    )
+    assert len(load_episodes(root / "dataset")) == 1 and len(Staging(root, "trail/fuzz/teleop-v0").load("train")) == 1
     assert read_metrics(root / "metrics.jsonl")[1]["stop_steps"] == [3, 4]

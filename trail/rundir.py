@@ -220,25 +220,26 @@ def ensure_demos(config: Config, run_dir: RunDir, *, workers: int = 1, say: Call
                  demos_dir: Path | None = None) -> DemoPaths:  # fmt: skip
     """The run's demo datasets: `replay.demos` if set, else recorded (once) into ``run_dir/demos``
     (or into `demos_dir`, where an experiment keeps the datasets its runs share)."""
-    from trail.tasks import demos
+    from trail.demos.record import HOLDOUT_SEED_OFFSET, record
+    from trail.demos.store import dataset_dir, dataset_ids, write_dataset
 
     cfg = config.replay
     if cfg.demos is not None:
-        train = str(demos.dataset_dir(cfg.demos))  # raises DemoError naming a missing dataset
-        holdout = str(demos.dataset_dir(cfg.holdout_demos)) if cfg.holdout_demos else None
+        train = str(dataset_dir(cfg.demos))  # raises DemoError naming a missing dataset
+        holdout = str(dataset_dir(cfg.holdout_demos)) if cfg.holdout_demos else None
         return DemoPaths(train, holdout)
     variant = demo_variant(config)
-    train_id, holdout_id = demos.dataset_ids(config.env.task, variant)
+    train_id, holdout_id = dataset_ids(config.env.task, variant)
     wanted = [(train_id, cfg.demo_episodes, 0)]
     if cfg.holdout_episodes:
-        wanted.append((holdout_id, cfg.holdout_episodes, demos.HOLDOUT_SEED_OFFSET))
+        wanted.append((holdout_id, cfg.holdout_episodes, HOLDOUT_SEED_OFFSET))
     paths = []
     for dataset_id, count, seed in wanted:
         path = (demos_dir or run_dir.demos) / dataset_id
         if not (path / "data" / "metadata.json").is_file():
             say(f"recording {count} scripted-expert demonstrations of {config.env.task} into {path}")
-            recording = demos.record(config.env.task, count, seed=seed, workers=workers, variant=variant)
-            demos.write_dataset(
+            recording = record(config.env.task, count, seed=seed, workers=workers, variant=variant)
+            write_dataset(
                 dataset_id, recording.episodes, demos_dir or run_dir.demos, task=config.env.task, variant=variant,
                 metadata={"trail_first_seed": seed, "trail_attempts": recording.attempts},
             )  # fmt: skip

@@ -11,11 +11,11 @@ import torch
 from trail.actors.actor import EPISODE_ID_STRIDE, Actor, actor_process, env_seeds
 from trail.actors.early_stopping import FixedEarlyStopping
 from trail.config import validate_config
+from trail.envs import env_from_config
 from trail.learner.learner import Learner
 from trail.params import SharedParameters
 from trail.replay import LocalReplay
 from trail.replay.storage import FINAL
-from trail.tasks.factory import env_from_config
 
 
 def setup(method: str = "d4pgfd", **actor):

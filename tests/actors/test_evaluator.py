@@ -25,15 +25,17 @@ from trail.actors.evaluator import (
     score_frames,
 )
 from trail.config import validate_config
+from trail.demos.episodes import Episode
+from trail.demos.record import record
+from trail.demos.replays import LateFrames
+from trail.demos.store import dataset_ids, write_dataset
+from trail.envs import env_from_config
 from trail.learner.learner import Learner
 from trail.media import EVAL_EPISODE, load_media, save_media
 from trail.metrics import read_metrics
 from trail.params import SharedParameters
 from trail.rundir import RunDir, demo_variant
 from trail.sections import RerunConfig
-from trail.tasks import demos
-from trail.tasks.factory import env_from_config
-from trail.tasks.replays import LateFrames
 
 LENGTH = 20
 ROW_KEYS = {"time", "role", "learner_step", "param_version", "eval_episodes", "eval_return", "eval_success",
@@ -76,9 +78,9 @@ def one_thread():
 
 
 @pytest.fixture(scope="module")
-def episodes() -> list[demos.Episode]:
+def episodes() -> list[Episode]:
     """Three successful expert episodes of the features config (two for training, one held out)."""
-    return demos.record("jaco/reach", 3, seed=0, variant=demo_variant(make_config())).episodes
+    return record("jaco/reach", 3, seed=0, variant=demo_variant(make_config())).episodes
 
 
 def wait_for(condition, timeout: float = 300.0) -> None:
@@ -251,9 +253,9 @@ def test_evaluator_process_writes_rows_and_logs_until_stopped(tmp_path: Path, ep
     run.prepare()
     run.write_config(config)
     variant = demo_variant(config)
-    train_id, holdout_id = demos.dataset_ids(config.env.task, variant)
+    train_id, holdout_id = dataset_ids(config.env.task, variant)
     paths = {
-        split: str(demos.write_dataset(dataset_id, part, run.demos, task=config.env.task, variant=variant))
+        split: str(write_dataset(dataset_id, part, run.demos, task=config.env.task, variant=variant))
         for split, dataset_id, part in (("train", train_id, episodes[:2]), ("holdout", holdout_id, episodes[2:]))
     }
     run.write_state({"demos": paths})

@@ -12,10 +12,10 @@ from trail.actors.random_policy import (
     recorded_variant,
 )
 from trail.config import validate_config
+from trail.envs import env_from_config
 from trail.replay import LocalReplay
 from trail.replay.client import episode_chunks
 from trail.rundir import RunDir, demo_variant, ensure_demos
-from trail.tasks.factory import env_from_config
 
 
 def test_random_tables_are_twins_that_differ_only_in_the_settings_appearance(tmp_path):
@@ -67,7 +67,7 @@ def test_random_tables_are_twins_that_differ_only_in_the_settings_appearance(tmp
 
 
 def _episodes(path: str):
-    from trail.tasks.demos import load_episodes
+    from trail.demos.loading import load_episodes
 
     return load_episodes(path)
 

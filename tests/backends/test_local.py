@@ -16,12 +16,12 @@ import torch
 from tests.backends.runs import CI, launch, left_in_shm, shm_entries, wait_for
 from trail.cli.launch import main as launch_main
 from trail.config import load_config
+from trail.envs import env_from_config
 from trail.learner.checkpoint import list_checkpoints, load_checkpoint
 from trail.learner.learner import Learner
 from trail.metrics import read_metrics
 from trail.recording import RECORDING_FILE, entity_paths, rerun_executable
 from trail.rundir import RunDir
-from trail.tasks.factory import env_from_config
 
 
 def test_a_non_empty_run_dir_is_refused_and_left_alone(tmp_path, capsys):

@@ -14,11 +14,12 @@ import pytest
 
 from trail.cli.eval import main
 from trail.config import validate_config
+from trail.demos.record import HOLDOUT_SEED_OFFSET, record
+from trail.demos.store import dataset_ids, write_dataset
+from trail.envs import env_from_config
 from trail.learner.checkpoint import LEARNER_FILE, latest_checkpoint, save_checkpoint
 from trail.learner.learner import Learner
 from trail.rundir import RunDir, demo_variant
-from trail.tasks import demos
-from trail.tasks.factory import env_from_config
 
 LENGTH, STEPS = 20, 1234
 SUMMARY = r"success (\d\.\d{3}) ± (\d\.\d{3}) \((\d+) episodes\), return (\d+\.\d)"
@@ -39,12 +40,12 @@ def make_run(path: Path, method: str, observation: str, *, holdout: bool) -> Run
     run.prepare()
     run.write_config(config)
     variant = demo_variant(config)
-    train_id, holdout_id = demos.dataset_ids(config.env.task, variant)
-    splits = [("train", train_id, 2, 0)] + ([("holdout", holdout_id, 2, demos.HOLDOUT_SEED_OFFSET)] if holdout else [])
+    train_id, holdout_id = dataset_ids(config.env.task, variant)
+    splits = [("train", train_id, 2, 0)] + ([("holdout", holdout_id, 2, HOLDOUT_SEED_OFFSET)] if holdout else [])
     paths = {}
     for split, dataset_id, count, seed in splits:
-        episodes = demos.record(config.env.task, count, seed=seed, variant=variant).episodes
-        written = demos.write_dataset(dataset_id, episodes, run.demos, task=config.env.task, variant=variant)
+        episodes = record(config.env.task, count, seed=seed, variant=variant).episodes
+        written = write_dataset(dataset_id, episodes, run.demos, task=config.env.task, variant=variant)
         paths[split] = str(written)
     run.write_state({"demos": paths})
     env = env_from_config(config.env)

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import pytest
 
+from trail.demos.loading import load_episodes
+from trail.demos.store import dataset_ids
 from trail.learner.checkpoint import checkpoint_step, list_checkpoints
 from trail.metrics import read_metrics
-from trail.tasks import demos
 
 ROOT = Path(__file__).resolve().parents[2]
 CI = str(ROOT / "configs" / "ci.yaml")
@@ -41,8 +42,8 @@ def test_relative_out_run_dir_and_demos_work_from_any_working_directory(tmp_path
     recorded = _run(sys.executable, "-m", "trail.cli.demos", "--task", "jaco/lift", "--episodes", "3", "--holdout",
                     "2", "--set", "image_size=32", "--out", "demos", cwd=cwd, timeout=240)  # fmt: skip
     assert recorded.returncode == 0, recorded.stderr[-2000:]
-    train_id, holdout_id = demos.dataset_ids("jaco/lift", DEMO_VARIANT)
-    assert len(demos.load_episodes(cwd / "demos" / train_id)) == 3
+    train_id, holdout_id = dataset_ids("jaco/lift", DEMO_VARIANT)
+    assert len(load_episodes(cwd / "demos" / train_id)) == 3
     assert not list((cwd / "demos").rglob(".*.tmp-*"))  # staging renamed into place, nothing joined twice
 
     launched = _run(
@@ -83,10 +84,10 @@ def test_plain_trail_launch_records_its_demos_and_trains(tmp_path: Path) -> None
         process.kill()
     assert process.returncode == 0, output[-2000:]
     [run] = (tmp_path / "runs").iterdir()  # the default relative run directory, runs/<date>-<time>
-    train_id, holdout_id = demos.dataset_ids("jaco/lift", {"observation": "pixels", "image_size": 64,
+    train_id, holdout_id = dataset_ids("jaco/lift", {"observation": "pixels", "image_size": 64,
                                                            "episode_length": 200})  # fmt: skip
-    assert len(demos.load_episodes(run / "demos" / train_id)) == 100
-    assert len(demos.load_episodes(run / "demos" / holdout_id)) == 25
+    assert len(load_episodes(run / "demos" / train_id)) == 100
+    assert len(load_episodes(run / "demos" / holdout_id)) == 25
     assert _learner_steps(run) >= 1  # trained: the paper's networks, batch 256
     assert "encoders compiled, precision torch.float32" in (run / "logs" / "learner.log").read_text()
     assert list_checkpoints(run / "checkpoints")  # and wrote its final checkpoint

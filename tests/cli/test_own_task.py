@@ -166,10 +166,10 @@ def _live_and_exported(run: Path, tmp_path: Path, name: str) -> tuple[np.ndarray
     env itself returns them (its keys, float64 state, 48 x 48 render), loaded by its own runtime."""
     from trail.actors.actor import ActingNetworks
     from trail.cli.export import main as export_main
+    from trail.envs import env_from_config
     from trail.export import user_env
     from trail.learner.checkpoint import load_checkpoint
     from trail.rundir import RunDir
-    from trail.tasks.factory import env_from_config
 
     out = tmp_path / name
     with warnings.catch_warnings(record=True) as caught:

@@ -25,7 +25,9 @@ import numpy as np
 import pytest
 
 from tests.extras import reason
-from trail.tasks import demos, make
+from trail.demos.loading import load_episodes
+from trail.demos.store import dataset_ids
+from trail.tasks import make
 from trail.teleop.commands import KEYS, Command, CommandMapper
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -114,11 +116,11 @@ def _record(browser: Browser, task: str, out: Path, length: int, keys: list[tupl
 
 
 def _check_dataset(task: str, out: Path, length: int, keys: list[tuple[str, float]], seed: int, monkeypatch) -> None:
-    base = demos.dataset_ids(task, {"episode_length": length})[0].rsplit("/", 1)[0]
+    base = dataset_ids(task, {"episode_length": length})[0].rsplit("/", 1)[0]
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(out))
     dataset = minari.load_dataset(f"{base}/teleop-v0")
     assert dataset.total_episodes == 1 and dataset.total_steps == length
-    (episode,) = demos.load_episodes(f"{base}/teleop-v0", out)
+    (episode,) = load_episodes(f"{base}/teleop-v0", out)
     env = make(task, episode_length=length).unwrapped
     assert set(episode.observations) == set(env.observation_space.spaces) and episode.seed == seed
     assert len(episode.actions) == length and len(episode.successes) == length + 1

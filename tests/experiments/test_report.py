@@ -112,11 +112,11 @@ def test_appearance_reliance_replays_demos_in_the_agent_body(tmp_path, uses_bit,
     import torch
 
     from trail.config import validate_config
+    from trail.envs import env_from_config
     from trail.experiments.analysis import appearance_reliance
     from trail.learner.checkpoint import save_checkpoint
     from trail.networks import discriminator_from_config
     from trail.rundir import ensure_demos
-    from trail.tasks.factory import env_from_config
 
     config = validate_config({
         "env": {"task": "jaco/reach", "observation": "features", "episode_length": 20,

@@ -9,14 +9,14 @@ import torch
 
 from trail.actors.actor import actor_process
 from trail.config import validate_config
+from trail.demos.record import record_episode
+from trail.envs import env_from_config
 from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
 from trail.params import SharedParameters
 from trail.replay import LocalReplay
 from trail.replay.sampler import ReplayError, SampledBatch
 from trail.synthetic import features_spaces, spurious_feature_batch
-from trail.tasks.demos import record_episode
-from trail.tasks.factory import env_from_config
 
 
 def test_two_actors_and_the_learner_loop_train_on_the_reach_task():

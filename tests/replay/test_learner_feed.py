@@ -6,10 +6,11 @@ import numpy as np
 import torch
 
 from trail.config import validate_config
+from trail.demos.record import record_episode
+from trail.demos.store import dataset_ids, write_dataset
 from trail.learner.learner import Learner
 from trail.replay import LocalReplay, episode_chunks
 from trail.tasks import make
-from trail.tasks.demos import dataset_ids, record_episode, write_dataset
 
 VARIANT = {"image_size": 24, "episode_length": 30}
 

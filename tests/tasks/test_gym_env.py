@@ -8,8 +8,8 @@ import pytest
 
 from tests.tasks.toys import TOY, Toy
 from trail.config import ConfigError, load_config
+from trail.envs import env_from_config
 from trail.observations import camera_keys, proprio_keys
-from trail.tasks.factory import env_from_config
 from trail.tasks.gym_env import TrailEnv, UserTaskError, checker_warnings, make_user_env, registered_length
 from trail.tasks.observation_map import ObservationError, ObservationMap
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import websocket
 
 from trail.cli.teleop import main
-from trail.tasks import demos
+from trail.demos.loading import load_episodes
 from trail.teleop.server import decode_frame
 from trail.testing import free_port
 
@@ -154,7 +154,7 @@ def test_a_session_runs_in_real_time_pauses_when_the_page_goes_and_resumes_after
         if server.poll() is None:
             os.kill(server.pid, signal.SIGKILL)
             server.wait()
-    episodes = demos.load_episodes(TRAIN, tmp_path)
+    episodes = load_episodes(TRAIN, tmp_path)
     assert [e.seed for e in episodes] == [0, 2] and not (tmp_path / ".trail-teleop").exists()
     assert episodes[1].commands[:, 2].tolist() == [1.0] * LENGTH and episodes[0].commands[0, 0] == 1.0
 

@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 
 from trail.config import validate_config
+from trail.demos.episodes import DemoError
+from trail.demos.loading import load_episodes
 from trail.replay import LocalReplay
 from trail.rundir import RunDir, ensure_demos
-from trail.tasks import demos, make
+from trail.tasks import make
 from trail.teleop.commands import Command
 from trail.teleop.session import ENDED, PAUSED, READY, RUNNING, TeleopSession, splits
 
@@ -93,9 +95,9 @@ def test_an_interrupted_session_resumes_with_its_kept_episodes_and_writes_when_c
     assert dataset.total_episodes == 2 and dataset.total_steps == 8
     assert dataset.storage.metadata["algorithm_name"] == "trail.teleop"
     assert dataset.storage.metadata["trail_teleop_latency_ms"]["median_ms"] == 40.0
-    episodes = demos.load_episodes(TRAIN, tmp_path)
+    episodes = load_episodes(TRAIN, tmp_path)
     assert [e.seed for e in episodes] == [5, 6]
-    assert [e.seed for e in demos.load_episodes(HOLDOUT, tmp_path)] == [1_000_005]
+    assert [e.seed for e in load_episodes(HOLDOUT, tmp_path)] == [1_000_005]
     first = episodes[0]
     for key, value in kept.observations.items():  # staged and written losslessly
         np.testing.assert_array_equal(first.observations[key], value)
@@ -109,7 +111,7 @@ def test_more_staged_episodes_than_wanted_is_refused(tmp_path):
         _run(session)
         session.keep()
     session.close()
-    with pytest.raises(demos.DemoError, match="holds 2 kept train episodes, more than the 1 asked for"):
+    with pytest.raises(DemoError, match="holds 2 kept train episodes, more than the 1 asked for"):
         _session(tmp_path, episodes=1)
 
 
@@ -128,7 +130,7 @@ def test_the_replay_takes_a_teleoperated_dataset_as_it_takes_a_scripted_one(tmp_
     try:
         assert replay.add_demonstrations_from([config.replay.demos]) == 2
         stored = replay.demos.arrays["obs.pixels_front"][: 2 * 7]
-        recorded = np.concatenate([e.observations["pixels_front"] for e in demos.load_episodes(path)])
+        recorded = np.concatenate([e.observations["pixels_front"] for e in load_episodes(path)])
         np.testing.assert_array_equal(stored, recorded)
     finally:
         replay.close()

@@ -68,8 +68,8 @@ class Supervisor(abc.ABC):
 
     def _task_spaces(self) -> tuple[tuple[Any, Any], int]:
         """The task's observation and action spaces, and the random-policy tables' capacity (0: none)."""
+        from trail.envs import env_from_config
         from trail.learner.process import random_table_frames
-        from trail.tasks.factory import env_from_config
 
         cfg = self.config
         # Every role inherits this: OpenMP threads that spin while waiting take the cores the other processes

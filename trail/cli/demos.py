@@ -136,14 +136,16 @@ def _preview(task: str, variant: dict[str, Any], path: str) -> int:
 
 def _merge(sources: Sequence[str], dataset_id: str, out: str | None, force: bool) -> int:
     """Merge `sources` into `dataset_id` under `out`; every refusal is one line and exit code 2."""
-    from trail.tasks import demos
-    from trail.tasks.merging import merge_datasets
+    from trail.demos.episodes import DemoError
+    from trail.demos.loading import count_episodes
+    from trail.demos.merging import merge_datasets
+    from trail.demos.store import datasets_root
 
-    root = demos.datasets_root(out)
+    root = datasets_root(out)
     try:
-        counts = [demos.count_episodes(source, root) for source in sources]
+        counts = [count_episodes(source, root) for source in sources]
         merge_datasets(sources, dataset_id, root, force=force)
-    except demos.DemoError as error:
+    except DemoError as error:
         return fail(PROG, error)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
@@ -165,21 +167,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _merge(args.merge, args.into, args.out, args.force)
 
     # The task modules (MuJoCo, dm_control, Minari) load only now, so --help and usage errors stay fast.
-    from trail.tasks import demos
+    from trail.demos.episodes import DemoError
+    from trail.demos.record import HOLDOUT_SEED_OFFSET, record
+    from trail.demos.store import check_writable, dataset_ids, datasets_root, write_dataset
     from trail.tasks.registry import TaskError, resolve
 
     try:
         resolve(args.task, variant)
         if args.preview:
             return _preview(args.task, variant, args.preview)
-        root = demos.datasets_root(args.out)
-        train_id, holdout_id = demos.dataset_ids(args.task, variant)
+        root = datasets_root(args.out)
+        train_id, holdout_id = dataset_ids(args.task, variant)
         wanted = [(train_id, args.episodes, args.seed)]
         if args.holdout:
-            wanted.append((holdout_id, args.holdout, args.seed + demos.HOLDOUT_SEED_OFFSET))
+            wanted.append((holdout_id, args.holdout, args.seed + HOLDOUT_SEED_OFFSET))
         for dataset_id, _, _ in wanted:
-            demos.check_writable(dataset_id, root, args.force)
-    except (TaskError, demos.DemoError) as error:
+            check_writable(dataset_id, root, args.force)
+    except (TaskError, DemoError) as error:
         return fail(PROG, error)
 
     start = time.monotonic()
@@ -187,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Both splits are recorded before either is written, so a failed holdout leaves no train dataset.
         with _progress(sys.stdout.isatty()) as track:
             recordings = [
-                demos.record(
+                record(
                     args.task,
                     count,
                     seed=seed,
@@ -199,10 +203,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             ]
         for (dataset_id, _, seed), recording in zip(wanted, recordings, strict=True):
             extra = {"trail_first_seed": seed, "trail_attempts": recording.attempts}
-            demos.write_dataset(
+            write_dataset(
                 dataset_id, recording.episodes, root, task=args.task, variant=variant, force=args.force, metadata=extra
             )
-    except demos.DemoError as error:
+    except DemoError as error:
         return fail(PROG, error, 1)
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)

@@ -82,7 +82,7 @@ def _run_config(args: argparse.Namespace, run: RunDir) -> tuple[Config, Config]:
 
 def _check_spaces(config: Config, evaluated: Config, env: gym.Env) -> None:
     """The evaluated task must be observed and acted on exactly as the run's task, or the policy cannot run."""
-    from trail.tasks.factory import env_from_config
+    from trail.envs import env_from_config
 
     trained = env_from_config(config.env)
     try:
@@ -168,12 +168,12 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
     import torch
 
     from trail.actors.evaluator import run_episode, summarize
+    from trail.demos.datasets import load_demos
+    from trail.demos.episodes import DemoError
+    from trail.envs import env_from_config
     from trail.learner.checkpoint import choose_checkpoint, load_learner_state
     from trail.observations import camera_keys
     from trail.rundir import RunDirError
-    from trail.tasks.datasets import load_demos
-    from trail.tasks.demos import DemoError
-    from trail.tasks.factory import env_from_config
 
     file = choose_checkpoint(run.checkpoints, args.checkpoint)
     learner = load_learner_state(file)

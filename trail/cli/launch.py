@@ -137,10 +137,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
 
     # torch, MuJoCo and Minari load only now, so --help, --print-config and usage errors stay fast.
+    from trail.demos.datasets import check_user_task
+    from trail.demos.episodes import DemoError
     from trail.device import resolve_device
     from trail.rundir import ensure_demos, with_demo_paths
-    from trail.tasks.datasets import check_user_task
-    from trail.tasks.demos import DemoError
     from trail.tasks.gym_env import UserTaskError, is_user_task
 
     try:
@@ -183,12 +183,12 @@ def _run(args: argparse.Namespace, config: Config, run: RunDir, state: dict, res
          notes: list[str]) -> tuple[int, str]:  # fmt: skip
     """From a checked, locked run directory to the run's end: the exit code and why it ended."""
     from trail.backends.local import run_local
+    from trail.demos.episodes import DemoError
     from trail.learner.checkpoint import checkpoint_time, sweep_stale
     from trail.metrics import rewind, superseded_file
     from trail.proclog import setup_process_logging
     from trail.rundir import ensure_demos
     from trail.status import StatusDisplay
-    from trail.tasks.demos import DemoError
 
     logger = setup_process_logging(run.logs, "launcher", capture_stderr=False)
     display = StatusDisplay()

@@ -87,30 +87,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (UsageError, ValueError) as error:
         return fail(PROG, error)
 
-    from trail.tasks import demos
+    from trail.demos.episodes import DemoError
+    from trail.demos.store import check_writable, datasets_root
     from trail.tasks.registry import TaskError, resolve
     from trail.teleop.session import TeleopSession, splits
 
     try:
         resolve(args.task, variant)
-        root = demos.datasets_root(args.out)
+        root = datasets_root(args.out)
         wanted = splits(args.task, variant, args.episodes, args.holdout, args.seed)
         for split in wanted:
-            demos.check_writable(split.dataset_id, root, args.force)
+            check_writable(split.dataset_id, root, args.force)
         _check_port(args.port)
         spacemouse = None
         if args.spacemouse:
             from trail.teleop.spacemouse import SpaceMouse
 
             spacemouse = SpaceMouse.open()
-    except (TaskError, demos.DemoError, ValueError) as error:
+    except (TaskError, DemoError, ValueError) as error:
         return fail(PROG, error)
 
     # The env renders on this one thread for the whole session (a GL context belongs to its thread).
     env_thread = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="teleop-env")
     try:
         session = env_thread.submit(TeleopSession, args.task, variant, wanted, root, view_size=args.view_size).result()
-    except (TaskError, demos.DemoError, ValueError) as error:
+    except (TaskError, DemoError, ValueError) as error:
         return fail(PROG, error)
     # Ctrl-C stops the session even where it was started with SIGINT ignored (a script's background job).
     signal.signal(signal.SIGINT, signal.default_int_handler)

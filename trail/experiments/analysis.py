@@ -182,7 +182,7 @@ class ExpertProgress:
 def expert_progress(dataset: str | Path, frames: Sequence[int] = (1, 2, 5, 10, 20)) -> ExpertProgress:
     """From a demo dataset: the median share of the tool centre point's approach to the task's first prop made by
     frame K (0 at the reset frame, 1 at the closest it ever gets), and when the demos first succeed."""
-    from trail.tasks.demos import load_episodes
+    from trail.demos.loading import load_episodes
     from trail.tasks.registry import WORKSPACES
 
     fractions: dict[int, list[float]] = {k: [] for k in frames}
@@ -227,12 +227,12 @@ def appearance_reliance(path: str | Path, episodes: int = 10, split: str = "trai
     import torch
 
     from trail.config import demos_look_different, uses_discriminator
+    from trail.demos.loading import load_episodes
+    from trail.demos.replays import late_frames
+    from trail.envs import env_from_config
     from trail.learner.checkpoint import latest_checkpoint, load_checkpoint
     from trail.networks import discriminator_from_config
     from trail.rundir import RunDir, RunDirError
-    from trail.tasks.demos import load_episodes
-    from trail.tasks.factory import env_from_config
-    from trail.tasks.replays import late_frames
 
     run = RunDir(path)
     try:

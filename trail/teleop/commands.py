@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from trail.tasks.demos import COMMAND_AXES
+from trail.demos.store import COMMAND_AXES
 from trail.tasks.env import ManipulationEnv
 from trail.tasks.workspace import down_rotation, rotation_error
 

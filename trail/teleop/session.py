@@ -18,11 +18,13 @@ from typing import Any
 
 import numpy as np
 
+from trail.demos.checks import episode_problem, space_problem
+from trail.demos.episodes import DemoError, Episode, EpisodeSteps
+from trail.demos.record import HOLDOUT_SEED_OFFSET
+from trail.demos.store import dataset_ids, write_dataset
+from trail.envs import make_task
 from trail.errors import first_line
 from trail.observations import CAMERA_PREFIX
-from trail.tasks import demos
-from trail.tasks.episode_checks import episode_problem, space_problem
-from trail.tasks.registry import make
 from trail.teleop.commands import Command, CommandMapper
 
 STAGING = ".trail-teleop"
@@ -43,10 +45,10 @@ class Split:
 def splits(task: str, variant: Mapping[str, Any], episodes: int, holdout: int, seed: int) -> list[Split]:
     """The train split `trail/<task>/teleop-v0` (seeds from `seed`) and, if `holdout`, the holdout split
     `.../teleop-holdout-v0` (seeds from seed + 1,000,000): the scripted datasets' names, a human's version."""
-    base = demos.dataset_ids(task, dict(variant))[0].rsplit("/", 1)[0]  # trail/<task>[-<variant>]
+    base = dataset_ids(task, dict(variant))[0].rsplit("/", 1)[0]  # trail/<task>[-<variant>]
     wanted = [Split("train", f"{base}/teleop-v0", episodes, seed)]
     if holdout:
-        wanted.append(Split("holdout", f"{base}/teleop-holdout-v0", holdout, seed + demos.HOLDOUT_SEED_OFFSET))
+        wanted.append(Split("holdout", f"{base}/teleop-holdout-v0", holdout, seed + HOLDOUT_SEED_OFFSET))
     return wanted
 
 
@@ -59,7 +61,7 @@ class Staging:
     def files(self, split: str) -> list[Path]:
         return sorted((self.path / split).glob("episode-*.npz"))
 
-    def save(self, split: str, index: int, episode: demos.Episode) -> Path:
+    def save(self, split: str, index: int, episode: Episode) -> Path:
         folder = self.path / split
         folder.mkdir(parents=True, exist_ok=True)
         final = folder / f"episode-{index:05d}.npz"
@@ -77,27 +79,27 @@ class Staging:
         os.replace(partial, final)
         return final
 
-    def load(self, split: str) -> list[demos.Episode]:
+    def load(self, split: str) -> list[Episode]:
         """The kept episodes of `split`; DemoError naming a staged file that is damaged or not an episode."""
         return [self._load(path) for path in self.files(split)]
 
     @staticmethod
-    def _load(path: Path) -> demos.Episode:
+    def _load(path: Path) -> Episode:
         try:
             with np.load(path, allow_pickle=False) as data:
                 arrays = {key: data[key] for key in data.files}
-            episode = demos.Episode(
+            episode = Episode(
                 observations={k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith("observations/")},
                 actions=arrays["actions"], rewards=arrays["rewards"], terminations=arrays["terminations"],
                 truncations=arrays["truncations"], successes=arrays["successes"], seed=int(arrays["seed"]),
                 initial_poses=json.loads(str(arrays["initial_poses"])), commands=arrays["commands"],
             )  # fmt: skip
         except Exception as error:  # a damaged zip, a missing array, a torn header: open-ended, like any decoder's
-            raise demos.DemoError(f"staged episode {path} cannot be read ({first_line(error)}); remove it to record "
+            raise DemoError(f"staged episode {path} cannot be read ({first_line(error)}); remove it to record "
                                   "that episode again") from None  # fmt: skip
         problem = episode_problem(episode)
         if problem is not None:
-            raise demos.DemoError(f"staged episode {path} is not an episode: {problem}; remove it to record it again")
+            raise DemoError(f"staged episode {path} is not an episode: {problem}; remove it to record it again")
         return episode
 
     def clear(self) -> None:
@@ -125,7 +127,7 @@ class TeleopSession:
         self.kept = {split.name: self.staging.load(split.name) for split in wanted}
         for split in wanted:
             if len(self.kept[split.name]) > split.wanted:
-                raise demos.DemoError(
+                raise DemoError(
                     f"{self.staging.path / split.name} holds {len(self.kept[split.name])} kept {split.name} episodes, "
                     f"more than the {split.wanted} asked for"
                 )
@@ -133,13 +135,13 @@ class TeleopSession:
         self.discarded = 0
         self.view_size = view_size
         render = {"render_mode": "rgb_array", "render_size": view_size} if view_size else {}
-        self.env = make(task, **self.variant, **render).unwrapped
+        self.env = make_task(task, **self.variant, **render).unwrapped
         for split in wanted:
             for index, episode in enumerate(self.kept[split.name]):
                 problem = space_problem(episode, self.env.observation_space, self.env.action_space)
                 if problem is not None:
                     self.env.close()
-                    raise demos.DemoError(f"{self.staging.files(split.name)[index]} was not recorded on {task} with "
+                    raise DemoError(f"{self.staging.files(split.name)[index]} was not recorded on {task} with "
                                           f"variant {self.variant}: {problem}")  # fmt: skip
         self.mapper = CommandMapper(self.env)
         self.period = self.mapper.period
@@ -235,14 +237,14 @@ class TeleopSession:
             self._begin(self._next_seed[self.split.name])
         return True
 
-    def episode(self) -> demos.Episode:
+    def episode(self) -> Episode:
         commands = np.asarray(self.commands, dtype=np.float32).reshape(-1, 5)
         return self.steps.episode(self.seed, self.initial_poses, commands)
 
     def write(self, force: bool = False, latency: Mapping[str, float] | None = None) -> list[Path]:
         """Write every split's Minari dataset (once all are complete) and remove the staging."""
         if not self.done:
-            raise demos.DemoError("the session's datasets are not complete yet")
+            raise DemoError("the session's datasets are not complete yet")
         written = []
         for split in self.wanted:
             episodes = self.kept[split.name]
@@ -253,7 +255,7 @@ class TeleopSession:
                 "trail_written_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             }
             written.append(
-                demos.write_dataset(
+                write_dataset(
                     split.dataset_id, episodes, self.root, task=self.task, variant=self.variant, force=force,
                     metadata=metadata, algorithm=ALGORITHM,
                     description=f"Teleoperated episodes of {self.task}, variant {self.variant}, pixels lossless.",
@@ -270,6 +272,6 @@ class TeleopSession:
         observation, info = self.env.reset(seed=seed)
         self.initial_poses = {name: list(pose) for name, pose in self.env.initial_poses.items()}
         self.mapper.reset()
-        self.steps = demos.EpisodeSteps(observation, info)
+        self.steps = EpisodeSteps(observation, info)
         self.commands: list[list[float]] = []
         self.state, self.pause_reason = READY, ""

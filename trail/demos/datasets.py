@@ -14,9 +14,11 @@ from typing import Any
 
 import gymnasium as gym
 
+from trail.demos.episodes import DemoError, Episode
+from trail.demos.loading import load_episodes
+from trail.demos.store import read_storage
+from trail.envs import env_from_config
 from trail.sections import EnvConfig
-from trail.tasks.demos import DemoError, Episode, load_episodes, read_storage
-from trail.tasks.factory import env_from_config
 from trail.tasks.gym_env import GYM, UserTaskError, checker_warnings, is_user_task
 from trail.tasks.observation_map import ObservationError, ObservationMap
 

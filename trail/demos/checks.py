@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 if TYPE_CHECKING:
-    from trail.tasks.demos import Episode
+    from trail.demos.episodes import Episode
 
 
 def raw_problem(value: Any, space: gym.Space, where: str) -> str | None:

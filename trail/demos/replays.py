@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import gymnasium as gym
 import numpy as np
 
-from trail.tasks.demos import Episode
+from trail.demos.episodes import Episode
 
 
 def replay_observations(env: gym.Env, episode: Episode) -> dict[str, np.ndarray]:

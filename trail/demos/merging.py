@@ -12,7 +12,9 @@ from typing import Any
 
 from minari.dataset.minari_dataset import parse_dataset_id
 
-from trail.tasks.demos import DemoError, check_writable, dataset_ids, load_episodes, read_storage, write_dataset
+from trail.demos.episodes import DemoError
+from trail.demos.loading import load_episodes
+from trail.demos.store import check_writable, dataset_ids, read_storage, write_dataset
 
 
 def check_dataset_id(dataset_id: str) -> str:

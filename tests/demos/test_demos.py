@@ -14,30 +14,38 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+import trail.demos.record as record_module
+import trail.demos.store as store_module
 from trail.cli import demos as cli
-from trail.tasks import demos, make, merging
+from trail.demos import merging
+from trail.demos.episodes import DemoError, Episode
+from trail.demos.loading import count_episodes, load_episodes, load_initial_states
+from trail.demos.record import HOLDOUT_SEED_OFFSET, Recording, record
+from trail.demos.store import dataset_ids, write_dataset
+from trail.envs import make_task
+from trail.tasks import TaskError, make
 
 TASK = "jaco/lift"
 VARIANT = {"episode_length": 100}  # the lift expert succeeds well within 100 steps; keeps the file fast
-TRAIN_ID, HOLDOUT_ID = demos.dataset_ids(TASK, VARIANT)
+TRAIN_ID, HOLDOUT_ID = dataset_ids(TASK, VARIANT)
 TELEOP_ID = TRAIN_ID.replace("expert-v0", "teleop-v0")
 MIXED_ID = TRAIN_ID.replace("expert-v0", "mixed-v0")
 SCRIPTED = "trail.tasks.scripted_expert"
 
 
 @pytest.fixture(scope="module")
-def recording() -> demos.Recording:
-    return demos.record(TASK, 3, seed=0, variant=VARIANT)
+def recording() -> Recording:
+    return record(TASK, 3, seed=0, variant=VARIANT)
 
 
 @pytest.fixture(scope="module")
-def root(tmp_path_factory: pytest.TempPathFactory, recording: demos.Recording) -> Path:
+def root(tmp_path_factory: pytest.TempPathFactory, recording: Recording) -> Path:
     root = tmp_path_factory.mktemp("datasets")
-    demos.write_dataset(TRAIN_ID, recording.episodes, root, task=TASK, variant=VARIANT)
+    write_dataset(TRAIN_ID, recording.episodes, root, task=TASK, variant=VARIANT)
     return root
 
 
-def _assert_same(loaded: demos.Episode, recorded: demos.Episode) -> None:
+def _assert_same(loaded: Episode, recorded: Episode) -> None:
     assert loaded.observations.keys() == recorded.observations.keys()
     for key, value in recorded.observations.items():
         assert loaded.observations[key].dtype == value.dtype
@@ -51,7 +59,7 @@ def _hidden(root: Path) -> list[Path]:
     return [path for path in root.rglob(".*") if path.is_dir()]
 
 
-def test_recorded_episodes_are_successful_and_well_formed(recording: demos.Recording) -> None:
+def test_recorded_episodes_are_successful_and_well_formed(recording: Recording) -> None:
     assert [e.seed for e in recording.episodes] == [0, 1, 2]
     assert recording.attempts == 3 and recording.discarded == 0
     for episode in recording.episodes:
@@ -64,7 +72,7 @@ def test_recorded_episodes_are_successful_and_well_formed(recording: demos.Recor
         np.testing.assert_array_equal(episode.rewards, episode.successes[1:].astype(np.float32))
 
 
-def test_minari_loads_the_dataset(root: Path, recording: demos.Recording, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_minari_loads_the_dataset(root: Path, recording: Recording, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
     dataset = minari.load_dataset(TRAIN_ID)
     assert dataset.total_episodes == 3 and dataset.total_steps == 300
@@ -83,16 +91,16 @@ def test_minari_loads_the_dataset(root: Path, recording: demos.Recording, monkey
     assert TRAIN_ID in minari.list_local_datasets()
 
 
-def test_load_episodes_round_trips_by_id_and_by_path(root: Path, recording: demos.Recording) -> None:
-    by_id = demos.load_episodes(TRAIN_ID, root)
-    by_path = demos.load_episodes(root / TRAIN_ID)
+def test_load_episodes_round_trips_by_id_and_by_path(root: Path, recording: Recording) -> None:
+    by_id = load_episodes(TRAIN_ID, root)
+    by_path = load_episodes(root / TRAIN_ID)
     assert len(by_id) == len(by_path) == 3
     for loaded, again, recorded in zip(by_id, by_path, recording.episodes, strict=True):
         _assert_same(loaded, recorded)
         _assert_same(again, recorded)
 
 
-def test_a_reset_with_the_recorded_seed_reproduces_the_first_observation(recording: demos.Recording) -> None:
+def test_a_reset_with_the_recorded_seed_reproduces_the_first_observation(recording: Recording) -> None:
     env = make(TASK, **VARIANT)
     for episode in recording.episodes[:2]:
         observation, _ = env.reset(seed=episode.seed)
@@ -102,12 +110,12 @@ def test_a_reset_with_the_recorded_seed_reproduces_the_first_observation(recordi
     env.close()
 
 
-def test_initial_states_seed_a_new_env(root: Path, recording: demos.Recording, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_initial_states_seed_a_new_env(root: Path, recording: Recording, monkeypatch: pytest.MonkeyPatch) -> None:
     recorded = [e.initial_poses for e in recording.episodes]
-    assert demos.load_initial_states(str(root / TRAIN_ID)) == recorded
+    assert load_initial_states(str(root / TRAIN_ID)) == recorded
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
-    assert demos.load_initial_states(TRAIN_ID) == recorded
-    env = make(TASK, seeded_from=TRAIN_ID)
+    assert load_initial_states(TRAIN_ID) == recorded
+    env = make_task(TASK, seeded_from=TRAIN_ID)
     for seed in range(3):
         env.reset(seed=seed)
         poses = env.unwrapped.initial_poses
@@ -117,87 +125,95 @@ def test_initial_states_seed_a_new_env(root: Path, recording: demos.Recording, m
     env.close()
     with warnings.catch_warnings():  # the seeded variant is a conformant env too
         warnings.filterwarnings("ignore", message=".*infinity.*")
-        check_env(make(TASK, seed=0, seeded_from=TRAIN_ID), skip_render_check=True)
+        check_env(make_task(TASK, seed=0, seeded_from=TRAIN_ID), skip_render_check=True)
 
 
 def test_a_missing_dataset_is_a_one_line_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    with pytest.raises(demos.DemoError, match="trail/jaco-none/expert-v0") as error:
-        demos.load_initial_states("trail/jaco-none/expert-v0")
+    with pytest.raises(DemoError, match="trail/jaco-none/expert-v0") as error:
+        load_initial_states("trail/jaco-none/expert-v0")
     assert "\n" not in str(error.value)
-    with pytest.raises(demos.DemoError, match="not found"):
-        make(TASK, seeded_from=str(tmp_path / "nowhere"))
+    with pytest.raises(DemoError, match="not found"):
+        make_task(TASK, seeded_from=str(tmp_path / "nowhere"))
+
+
+def test_the_task_registry_reads_no_dataset_and_points_seeded_from_at_the_env_factory() -> None:
+    with pytest.raises(TaskError, match=r"trail\.envs\.make_task") as error:
+        make(TASK, seeded_from=TRAIN_ID)
+    assert "\n" not in str(error.value)
+    with pytest.raises(TaskError, match="expected a Minari dataset id or directory"):
+        make_task(TASK, seeded_from=3)
 
 
 def test_dataset_ids_name_the_task_and_variant() -> None:
-    assert demos.dataset_ids("jaco/lift") == ("trail/jaco-lift/expert-v0", "trail/jaco-lift/holdout-v0")
-    assert demos.dataset_ids("jaco/lift", {"distractors": 0, "render_mode": "rgb_array"}) == demos.dataset_ids(TASK)
-    assert demos.dataset_ids("jaco/lift_distracted") == demos.dataset_ids(TASK, {"distractors": 2})
-    train, _ = demos.dataset_ids("jaco/lift", {"distractors": 2, "appearance": "expert"})
+    assert dataset_ids("jaco/lift") == ("trail/jaco-lift/expert-v0", "trail/jaco-lift/holdout-v0")
+    assert dataset_ids("jaco/lift", {"distractors": 0, "render_mode": "rgb_array"}) == dataset_ids(TASK)
+    assert dataset_ids("jaco/lift_distracted") == dataset_ids(TASK, {"distractors": 2})
+    train, _ = dataset_ids("jaco/lift", {"distractors": 2, "appearance": "expert"})
     assert train == "trail/jaco-lift-appearance_expert-distractors2/expert-v0"
-    assert demos.dataset_ids("jaco/stack_banana")[0] == "trail/jaco-stack_banana/expert-v0"
+    assert dataset_ids("jaco/stack_banana")[0] == "trail/jaco-stack_banana/expert-v0"
 
 
-def test_write_refuses_to_overwrite_unless_forced(tmp_path: Path, recording: demos.Recording) -> None:
-    demos.write_dataset(TRAIN_ID, recording.episodes[:1], tmp_path, task=TASK, variant=VARIANT)
-    with pytest.raises(demos.DemoError, match="--force") as error:
-        demos.write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT)
+def test_write_refuses_to_overwrite_unless_forced(tmp_path: Path, recording: Recording) -> None:
+    write_dataset(TRAIN_ID, recording.episodes[:1], tmp_path, task=TASK, variant=VARIANT)
+    with pytest.raises(DemoError, match="--force") as error:
+        write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT)
     assert str(tmp_path / TRAIN_ID) in str(error.value) and "\n" not in str(error.value)
-    assert len(demos.load_episodes(TRAIN_ID, tmp_path)) == 1
-    demos.write_dataset(TRAIN_ID, recording.episodes[1:], tmp_path, task=TASK, variant=VARIANT, force=True)
-    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [1, 2]
+    assert len(load_episodes(TRAIN_ID, tmp_path)) == 1
+    write_dataset(TRAIN_ID, recording.episodes[1:], tmp_path, task=TASK, variant=VARIANT, force=True)
+    assert [e.seed for e in load_episodes(TRAIN_ID, tmp_path)] == [1, 2]
     assert _hidden(tmp_path) == []
 
 
 def test_an_interrupted_write_leaves_no_dataset(
-    tmp_path: Path, recording: demos.Recording, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, recording: Recording, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    real_buffer, calls = demos._buffer, []
+    real_buffer, calls = store_module._buffer, []
 
-    def interrupted(episode: demos.Episode):
+    def interrupted(episode: Episode):
         calls.append(episode.seed)
         if len(calls) == 2:
             raise KeyboardInterrupt
         return real_buffer(episode)
 
-    monkeypatch.setattr(demos, "_buffer", interrupted)
+    monkeypatch.setattr(store_module, "_buffer", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        demos.write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT)
+        write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT)
     assert not (tmp_path / TRAIN_ID).exists() and _hidden(tmp_path) == []
 
-    monkeypatch.setattr(demos, "_buffer", real_buffer)
-    demos.write_dataset(TRAIN_ID, recording.episodes[:1], tmp_path, task=TASK, variant=VARIANT)
-    monkeypatch.setattr(demos, "_buffer", interrupted)
+    monkeypatch.setattr(store_module, "_buffer", real_buffer)
+    write_dataset(TRAIN_ID, recording.episodes[:1], tmp_path, task=TASK, variant=VARIANT)
+    monkeypatch.setattr(store_module, "_buffer", interrupted)
     calls.clear()
     with pytest.raises(KeyboardInterrupt):
-        demos.write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT, force=True)
-    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [0]  # the old dataset is untouched
+        write_dataset(TRAIN_ID, recording.episodes, tmp_path, task=TASK, variant=VARIANT, force=True)
+    assert [e.seed for e in load_episodes(TRAIN_ID, tmp_path)] == [0]  # the old dataset is untouched
     assert _hidden(tmp_path) == []
 
 
 def test_record_discards_failures_and_gives_up_after_the_cap(
-    recording: demos.Recording, monkeypatch: pytest.MonkeyPatch
+    recording: Recording, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     template = recording.episodes[0]
 
-    def fake(task: str, seed: int, variant: dict) -> demos.Episode:
+    def fake(task: str, seed: int, variant: dict) -> Episode:
         successes = template.successes.copy()
         successes[-1] = seed % 3 != 1  # every third seed fails
-        return demos.Episode(**{**template.__dict__, "seed": seed, "successes": successes})
+        return Episode(**{**template.__dict__, "seed": seed, "successes": successes})
 
-    monkeypatch.setattr(demos, "record_episode", fake)
+    monkeypatch.setattr(record_module, "record_episode", fake)
     progress: list[tuple[int, int]] = []
-    result = demos.record(TASK, 4, seed=10, progress=lambda *counts: progress.append(counts))
+    result = record(TASK, 4, seed=10, progress=lambda *counts: progress.append(counts))
     assert [e.seed for e in result.episodes] == [11, 12, 14, 15]
     assert (result.attempts, result.discarded) == (6, 2) and progress[-1] == (6, 4)
-    with pytest.raises(demos.DemoError, match="solved 2 of 3"):
-        demos.record(TASK, 3, seed=0, max_attempts=3)
-    with pytest.raises(demos.DemoError, match="episodes=0"):
-        demos.record(TASK, 0)
+    with pytest.raises(DemoError, match="solved 2 of 3"):
+        record(TASK, 3, seed=0, max_attempts=3)
+    with pytest.raises(DemoError, match="episodes=0"):
+        record(TASK, 0)
 
 
-def test_two_workers_record_the_same_episodes(recording: demos.Recording) -> None:
-    result = demos.record(TASK, 2, seed=0, workers=2, variant=VARIANT)
+def test_two_workers_record_the_same_episodes(recording: Recording) -> None:
+    result = record(TASK, 2, seed=0, workers=2, variant=VARIANT)
     for parallel, serial in zip(result.episodes, recording.episodes[:2], strict=True):
         _assert_same(parallel, serial)
 
@@ -213,13 +229,13 @@ def _copy(root: Path, into: Path, dataset_id: str = TRAIN_ID, **metadata: object
 
 
 def test_merge_keeps_every_episode_in_order_with_its_seed(
-    root: Path, recording: demos.Recording, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    root: Path, recording: Recording, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     teleop = [recording.episodes[2], recording.episodes[0]]
-    demos.write_dataset(TELEOP_ID, teleop, tmp_path, task=TASK, variant=VARIANT, algorithm="trail.teleop")
+    write_dataset(TELEOP_ID, teleop, tmp_path, task=TASK, variant=VARIANT, algorithm="trail.teleop")
     path = merging.merge_datasets([root / TRAIN_ID, TELEOP_ID], MIXED_ID, tmp_path)
     assert path == tmp_path / MIXED_ID and _hidden(tmp_path) == []
-    merged = demos.load_episodes(MIXED_ID, tmp_path)
+    merged = load_episodes(MIXED_ID, tmp_path)
     assert [e.seed for e in merged] == [0, 1, 2, 2, 0]
     for loaded, recorded in zip(merged, [*recording.episodes, *teleop], strict=True):
         _assert_same(loaded, recorded)
@@ -243,7 +259,7 @@ def test_merge_refuses_another_task_or_variant_and_writes_nothing(
     root: Path, tmp_path: Path, changed: dict, shown: str
 ) -> None:
     other = _copy(root, tmp_path / "other", **changed)
-    with pytest.raises(demos.DemoError) as error:
+    with pytest.raises(DemoError) as error:
         merging.merge_datasets([TRAIN_ID, other], MIXED_ID, root)
     message = str(error.value)
     assert str(other) in message and shown in message and TASK in message and "\n" not in message
@@ -254,7 +270,7 @@ def test_merge_takes_a_variant_that_spells_out_the_env_defaults(root: Path, tmp_
     """trail-launch records its demos with image_size, observation and episode_length written out."""
     spelt = _copy(root, tmp_path / "spelt", trail_variant={**VARIANT, "image_size": 64, "observation": "pixels"})
     merging.merge_datasets([root / TRAIN_ID, spelt], MIXED_ID, tmp_path)
-    assert demos.count_episodes(MIXED_ID, tmp_path) == 2 * demos.count_episodes(TRAIN_ID, root)
+    assert count_episodes(MIXED_ID, tmp_path) == 2 * count_episodes(TRAIN_ID, root)
 
 
 @pytest.mark.parametrize(
@@ -267,7 +283,7 @@ def test_merge_takes_a_variant_that_spells_out_the_env_defaults(root: Path, tmp_
     ],
 )
 def test_merge_refuses_bad_sources_and_ids(root: Path, sources: list[str], dataset_id: str, match: str) -> None:
-    with pytest.raises(demos.DemoError, match=match) as error:
+    with pytest.raises(DemoError, match=match) as error:
         merging.merge_datasets(sources, dataset_id, root)
     assert "\n" not in str(error.value) and _hidden(root) == []
 
@@ -275,12 +291,12 @@ def test_merge_refuses_bad_sources_and_ids(root: Path, sources: list[str], datas
 def test_merge_refuses_an_existing_target_unless_forced_even_onto_a_source(root: Path, tmp_path: Path) -> None:
     _copy(root, tmp_path)
     before = (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes()
-    with pytest.raises(demos.DemoError, match="--force"):
+    with pytest.raises(DemoError, match="--force"):
         merging.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path)
     assert (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes() == before
     merging.merge_datasets([TRAIN_ID, root / TRAIN_ID], TRAIN_ID, tmp_path, force=True)
-    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [0, 1, 2, 0, 1, 2]
-    assert demos.count_episodes(TRAIN_ID, tmp_path) == 6 and _hidden(tmp_path) == []
+    assert [e.seed for e in load_episodes(TRAIN_ID, tmp_path)] == [0, 1, 2, 0, 1, 2]
+    assert count_episodes(TRAIN_ID, tmp_path) == 6 and _hidden(tmp_path) == []
     metadata = json.loads((tmp_path / TRAIN_ID / "data" / "metadata.json").read_text())
     assert metadata["algorithm_name"] == SCRIPTED and metadata["trail_merged_from"] == [TRAIN_ID, str(root / TRAIN_ID)]
 
@@ -317,7 +333,7 @@ def test_cli_merges_and_reports_each_source(root: Path, tmp_path: Path, capsys: 
     assert captured.err == "" and captured.out.count("\n") == 1
     assert MIXED_ID in captured.out and "6 episodes" in captured.out
     assert f"3 from {root / TRAIN_ID}" in captured.out and f"3 from {TELEOP_ID}" in captured.out
-    assert [e.seed for e in demos.load_episodes(MIXED_ID, tmp_path)] == [0, 1, 2, 0, 1, 2]
+    assert [e.seed for e in load_episodes(MIXED_ID, tmp_path)] == [0, 1, 2, 0, 1, 2]
     assert cli.main(argv) == 2 and "--force" in capsys.readouterr().err
     assert cli.main([*argv, "--force"]) == 0
 
@@ -327,10 +343,10 @@ def test_cli_records_both_splits_and_respects_force(tmp_path: Path, capsys: pyte
     assert cli.main(argv) == 0
     summary = capsys.readouterr().out.strip().splitlines()[-1]
     assert TRAIN_ID in summary and HOLDOUT_ID in summary and "discarded 0" in summary
-    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [0, 1]
-    assert [e.seed for e in demos.load_episodes(HOLDOUT_ID, tmp_path)] == [demos.HOLDOUT_SEED_OFFSET]
+    assert [e.seed for e in load_episodes(TRAIN_ID, tmp_path)] == [0, 1]
+    assert [e.seed for e in load_episodes(HOLDOUT_ID, tmp_path)] == [HOLDOUT_SEED_OFFSET]
     meta = json.loads((tmp_path / HOLDOUT_ID / "data" / "metadata.json").read_text())
-    assert meta["trail_first_seed"] == demos.HOLDOUT_SEED_OFFSET
+    assert meta["trail_first_seed"] == HOLDOUT_SEED_OFFSET
 
     before = (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes()
     assert cli.main(argv) == 2
@@ -338,7 +354,7 @@ def test_cli_records_both_splits_and_respects_force(tmp_path: Path, capsys: pyte
     assert error.count("\n") == 1 and "--force" in error and str(tmp_path / TRAIN_ID) in error
     assert (tmp_path / TRAIN_ID / "data" / "main_data.hdf5").read_bytes() == before
     assert cli.main([*argv, "--seed", "5", "--force"]) == 0
-    assert [e.seed for e in demos.load_episodes(TRAIN_ID, tmp_path)] == [5, 6]
+    assert [e.seed for e in load_episodes(TRAIN_ID, tmp_path)] == [5, 6]
 
 
 @pytest.mark.parametrize(
@@ -381,8 +397,8 @@ def test_cli_records_sawyer_lift_with_both_cameras(tmp_path: Path) -> None:
     argv = ["--task", "sawyer/lift", "--episodes", "2", "--holdout", "0", "--out", str(tmp_path),
             "--set", "episode_length=60"]  # fmt: skip
     assert cli.main(argv) == 0
-    train_id, _ = demos.dataset_ids("sawyer/lift", {"episode_length": 60})
-    episodes = demos.load_episodes(train_id, tmp_path)
+    train_id, _ = dataset_ids("sawyer/lift", {"episode_length": 60})
+    episodes = load_episodes(train_id, tmp_path)
     assert [e.seed for e in episodes] == [0, 1] and all(e.successes[-1] for e in episodes)
     first = episodes[0]
     assert first.observations["pixels_front_left"].shape == (61, 64, 64, 3)
@@ -393,7 +409,7 @@ def test_cli_records_sawyer_lift_with_both_cameras(tmp_path: Path) -> None:
     for key, value in obs.items():  # the recorded seed reproduces the first frame of both cameras
         np.testing.assert_array_equal(first.observations[key][0], value, err_msg=key)
     # seeded_from: a new Sawyer env starts from the recorded initial states.
-    seeded = make("sawyer/lift", seeded_from=str(tmp_path / train_id), episode_length=60)
+    seeded = make_task("sawyer/lift", seeded_from=str(tmp_path / train_id), episode_length=60)
     recorded = [e.initial_poses["red_block"][:3] for e in episodes]
     for seed in range(4):
         seeded.reset(seed=seed)

@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from trail.tasks import demos, make
-from trail.tasks.replays import late_frames, paired_frames
+from trail.demos.record import record
+from trail.demos.replays import late_frames, paired_frames
+from trail.tasks import make
 
 VARIANT = {"observation": "features", "episode_length": 12}
 
 
 def test_paired_frames_are_the_recorded_states_in_the_other_body_over_the_asked_span():
-    recorded = demos.record("jaco/reach", 2, seed=3, variant={**VARIANT, "appearance": "expert"}).episodes
+    recorded = record("jaco/reach", 2, seed=3, variant={**VARIANT, "appearance": "expert"}).episodes
     env = make("jaco/reach", appearance="agent", **VARIANT)
     try:
         early = paired_frames(env, recorded, 0, 2)  # TRAIL-early's constraining frames, K = 2

@@ -10,9 +10,9 @@ from minari.data_collector import EpisodeBuffer
 
 from tests.tasks.toys import TOY, Toy
 from trail.config import load_config
-from trail.tasks.datasets import check_dataset, load_demos, written_by_trail
-from trail.tasks.demos import DemoError
-from trail.tasks.factory import env_from_config
+from trail.demos.datasets import check_dataset, load_demos, written_by_trail
+from trail.demos.episodes import DemoError
+from trail.envs import env_from_config
 
 
 def record(env: gym.Env, episodes: int, steps: int) -> list[EpisodeBuffer]:
