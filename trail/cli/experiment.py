@@ -220,8 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             cells = _join_ray(args.address, plans)
         except UsageError as error:
-            print(f"{PROG}: error: {error}", file=sys.stderr)
-            return 2
+            return fail(PROG, error)
     runner = ExperimentRunner(spec, out, archive=archive, cells=cells)
     at_once = f"{spec.parallel} at a time" if cells is None else f"on Ray at {cells.address} ({cells.cpus:g} CPUs)"
     runner.say(f"{len(plans)} runs in {out}: {', '.join(spec.tasks)} x {', '.join(m.name for m in spec.methods)},"

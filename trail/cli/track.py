@@ -164,8 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             print("\n".join(job()), flush=True)
         except (RunDirError, ConfigError, SpecError, RuntimeError, ValueError) as error:
-            print(f"{PROG}: error: {error}", file=sys.stderr)
-            code = 1
+            code = fail(PROG, error, 1)
         except KeyboardInterrupt:
             print(f"{PROG}: interrupted", file=sys.stderr)
             return 130
