@@ -19,29 +19,29 @@ from typing import Any
 import numpy as np
 
 from trail.config import ConfigError, load_config, uses_discriminator
-from trail.experiments.analysis import CONSTRAINT_STATE, demo_score_curve, mean_std, stop_step_quantiles, summarize_run
-from trail.experiments.archive import Archive, RunRecord, config_digest, record_run
+from trail.experiments.analysis import CONSTRAINT_STATE, demo_score_curve, stop_step_quantiles, summarize_run
+from trail.experiments.archive import Archive, config_digest, record_run
 from trail.experiments.spec import ExperimentSpec, MethodSpec, RunSpec
+from trail.experiments.tables import (
+    Records,
+    aes_table,
+    colour_table,
+    constraint_table,
+    discriminator_table,
+    group,
+    instruments,
+    progress_table,
+    reliance_ratio_of,
+    reliance_table,
+    seed_table,
+    success_table,
+)
 from trail.plotting import DPI, PlotError, SeedSeries, mean_curve, plot_method_panels, save_png
 from trail.rundir import RunDir
-
-PROGRESS_FRAMES = (1, 2, 5, 10, 20)
-Records = dict[RunSpec, RunRecord]
 
 
 def _slug(task: str) -> str:
     return task.replace("/", "-")
-
-
-def _cell(stats: tuple[float, float, int] | None, digits: int = 2) -> str:
-    if stats is None:
-        return "–"
-    mean, std, count = stats
-    return f"{mean:.{digits}f} ± {std:.{digits}f} (n={count})"
-
-
-def _value(value: float | None, spec: str = ".3f") -> str:
-    return "–" if value is None else format(value, spec)
 
 
 def _machine() -> str:
@@ -83,138 +83,6 @@ def planned_digest(spec: ExperimentSpec, run: RunSpec) -> str | None:
         return config_digest(load_config(run.method.config, spec.run_overrides(run)))
     except ConfigError:
         return None
-
-
-def _group(spec: ExperimentSpec, records: Records) -> dict[tuple[str, MethodSpec], list[RunRecord]]:
-    return {(task, method): [r for run, r in records.items() if run.task == task and run.method == method]
-            for task in spec.tasks for method in spec.methods}  # fmt: skip
-
-
-def _success_table(spec: ExperimentSpec, groups: dict[tuple[str, MethodSpec], list[RunRecord]]) -> list[str]:
-    lines = ["| task | method | final success | best success | learner steps | actor steps | runs complete |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
-    for (task, method), runs in groups.items():
-        seeds = len(spec.seeds_of(method))
-        summaries = [r.summary for r in runs]
-        steps, actor = mean_std(s.learner_step for s in summaries), mean_std(s.actor_steps for s in summaries)
-        if not (steps and actor):
-            lines.append(f"| {task} | {method.name} | – | – | – | – | 0/{seeds} |")
-            continue
-        lines.append(
-            f"| {task} | {method.name} | {_cell(mean_std(s.final_success for s in summaries))} "
-            f"| {_cell(mean_std(s.best_success for s in summaries))} | {steps[0]:.0f} | {actor[0]:.0f} "
-            f"| {sum(s.complete for s in summaries)}/{seeds} |"
-        )
-    return lines
-
-
-def _ratio(record: RunRecord) -> float | None:
-    found = record.reliance
-    return None if found is None else found.agent_body / max(found.recorded, 1e-12)
-
-
-def _seed_table(records: Records) -> list[str]:
-    """Every run on its own row: success, the reliance ratio, the reward's state."""
-    lines = ["| task | method | seed | final success | best success | learner steps | reliance ratio "
-             "| critic targets clipped (mean, peak) | largest per-step reward | complete |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for run, record in records.items():
-        s = record.summary
-        clipped = f"{_value(s.reward.get('critic_target_clipped'), '.2%')}, " \
-                  f"{_value(s.reward.get('critic_target_clipped_peak'), '.2%')}"  # fmt: skip
-        largest = _value(s.reward.get("reward_step_max_peak"), ".2f")
-        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {_value(s.final_success, '.2f')} "
-                     f"| {_value(s.best_success, '.2f')} | {s.learner_step} | {_value(_ratio(record))} | {clipped} "
-                     f"| {largest} | {'yes' if s.complete else 'no'} |")  # fmt: skip
-    return lines if len(lines) > 2 else []
-
-
-def _discriminator_table(groups: dict[tuple[str, MethodSpec], list[RunRecord]]) -> list[str]:
-    lines = ["| task | method | D accuracy (expert vs agent) | D on train demos "
-             "| D on held-out demos | gap (train − held-out) | D on agent frames |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
-    for (task, method), runs in groups.items():
-        summaries = [r.summary for r in runs]
-        if not any(s.d_train is not None for s in summaries):
-            continue
-        gaps = [None if s.d_train is None or s.d_holdout is None else s.d_train - s.d_holdout for s in summaries]
-        holdout = mean_std(s.d_holdout for s in summaries)
-        held, gap = (_cell(holdout, 3), _cell(mean_std(gaps), 3)) if holdout else ("no holdout", "no holdout")
-        lines.append(
-            f"| {task} | {method.name} | {_cell(mean_std(s.accuracy for s in summaries))} "
-            f"| {_cell(mean_std(s.d_train for s in summaries), 3)} | {held} | {gap} "
-            f"| {_cell(mean_std(s.d_agent for s in summaries), 4)} |"
-        )
-    return lines if len(lines) > 2 else []
-
-
-def _constraint_table(records: Records) -> list[str]:
-    """Each TRAIL run's constraint state over its last learner rows, beside D's logits on late demo frames."""
-    lines = ["| task | method | seed | constraining-set accuracy | share of steps active | logit gap (expert − agent "
-             "set) | expert set's mean logit | agent set's mean logit | gradient norm on D | late demo frames' "
-             "mean logit: recorded / agent body |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for run, record in records.items():
-        s = record.summary
-        if s.constraint_active_share is None:
-            continue
-        cells = [s.constraint_accuracy, *(getattr(s, key) for key in CONSTRAINT_STATE)]
-        late = [e for e in s.evaluations if e.get("late_demos_logit") is not None][-3:]
-        probe = "–" if not late else (f"{np.mean([e['late_demos_logit'] for e in late]):.2f} / "
-                                      f"{np.mean([e['late_demos_agent_body_logit'] for e in late]):.2f}")  # fmt: skip
-        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | " + " | ".join(_value(c) for c in cells)
-                     + f" | {probe} |")  # fmt: skip
-    return lines if len(lines) > 2 else []
-
-
-def _reliance_table(records: Records) -> list[str]:
-    """D on demonstrations as recorded vs replayed in the agent's body (only when the two bodies differ)."""
-    lines = ["| task | method | seed | D on late demo frames, as recorded | the same frames in the agent's body "
-             "| ratio |", "|---|---|---|---|---|---|"]  # fmt: skip
-    for run, record in records.items():
-        found = record.reliance
-        if found is not None:
-            lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {found.recorded:.3f} "
-                         f"| {found.agent_body:.3f} | {_value(_ratio(record))} |")  # fmt: skip
-    return lines if len(lines) > 2 else []
-
-
-def _last(values: list[float], count: int = 3) -> float | None:
-    return float(np.mean(values[-count:])) if values else None
-
-
-def _colour_table(records: Records) -> list[str]:
-    """Where D's colour effect sits (issue 40): on late demo frames, training and held-out, where the agent's
-    reward is decided, and on TRAIL's constraining frames; the constraining sets' ranking AUC; the held-out
-    reliance at the last checkpoint. Only runs that measured them (evaluators since issue 40)."""
-    lines = ["| task | method | seed | colour effect, late training demos | late held-out demos | constraining "
-             "frames | constraining-set AUC | reliance ratio, training / held-out demos |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    keys = ("late_demos_colour_effect", "holdout_late_demos_colour_effect", "constraint_colour_effect",
-            "constraint_auc")  # fmt: skip
-    for run, record in records.items():
-        found = _instruments(record)
-        if not set(keys) & set(found):
-            continue
-        cells = " | ".join(_value(found.get(key)) for key in keys)
-        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {cells} "
-                     f"| {_value(_ratio(record))} / {_value(found.get('holdout_reliance_ratio'))} |")  # fmt: skip
-    return lines if len(lines) > 2 else []
-
-
-def _aes_table(records: Records) -> list[str]:
-    lines = ["| task | method | seed | actor episodes | ended by AES | stop step: 25% / median / 75% | min–max |",
-             "|---|---|---|---|---|---|---|"]  # fmt: skip
-    for run, record in records.items():
-        s = record.summary
-        if not s.early_stops:
-            continue
-        stops = s.stop_steps
-        quartiles = stop_step_quantiles(stops)
-        spread = "–" if quartiles is None else " / ".join(f"{q:.0f}" for q in quartiles)
-        extremes = f"{min(stops)}–{max(stops)}" if stops else "–"
-        lines.append(f"| {run.task} | {run.method.name} | {run.seed} | {s.episodes} "
-                     f"| {s.early_stops / max(s.episodes, 1):.0%} | {spread} | {extremes} |")  # fmt: skip
-    return lines if len(lines) > 2 else []
 
 
 def _series(records: Records, task: str, key: str) -> list[SeedSeries]:
@@ -279,21 +147,6 @@ def _demo_scores(spec: ExperimentSpec, records: Records, out: Path) -> list[str]
     return lines
 
 
-def _progress_table(spec: ExperimentSpec, records: Records) -> list[str]:
-    """The expert's progress within the first K frames, from each task's training demonstrations."""
-    lines = ["| task | demos | " + " | ".join(f"approach by frame {k}" for k in PROGRESS_FRAMES)
-             + " | first success (median step) |", "|---|---|" + "---|" * len(PROGRESS_FRAMES) + "---|"]  # fmt: skip
-    for task in spec.tasks:
-        progress = next((r.progress for run, r in records.items() if run.task == task and r.progress), None)
-        if progress is None:
-            continue
-        at = progress.approach_at
-        cells = " | ".join(f"{at[k]:.0%}" if k in at else "–" for k in PROGRESS_FRAMES)
-        first = "never" if progress.first_success_step is None else f"{progress.first_success_step:.0f}"
-        lines.append(f"| {task} | {progress.episodes} | {cells} | {first} |")
-    return lines if len(lines) > 2 else []
-
-
 def _method_traits(spec: ExperimentSpec, method: MethodSpec) -> tuple[str, str]:
     """What a method's discriminator optimises (which TRAIL loss variant, K) and how its actors stop."""
     try:
@@ -348,40 +201,21 @@ def report_figures(spec: ExperimentSpec, records: Records) -> dict[str, Any]:
                 record = records[run]
                 s = record.summary
                 seeds.append({"seed": run.seed, "final_success": s.final_success, "best_success": s.best_success,
-                              "reliance_ratio": _ratio(record), "evaluations": len(s.evaluations),
+                              "reliance_ratio": reliance_ratio_of(record), "evaluations": len(s.evaluations),
                               "learner_step": s.learner_step, "complete": s.complete,
                               "config_digest": record.config_digest, "reward": s.reward,
                               "constraint": {key: getattr(s, key) for key in CONSTRAINT_STATE},
                               "stop_step_quartiles": stop_step_quantiles(s.stop_steps),
-                              **_instruments(record)})  # fmt: skip
+                              **instruments(record)})  # fmt: skip
             tasks.setdefault(task, {})[method.name] = {"seeds": seeds}
     return {"tasks": tasks}
-
-
-def _instruments(record: RunRecord) -> dict[str, Any]:
-    """report.json's issue-40 figures of a run that measured them (none for older records, whose reports stay
-    as they were): the held-out reliance at the last checkpoint, and over the last 3 evaluations the colour
-    effect on late training and held-out demo frames and on constraining frames, and the constraining sets' AUC
-    over the last 20% of learner rows."""
-    s, found = record.summary, {}
-    if record.holdout_reliance is not None:
-        held = record.holdout_reliance
-        found["holdout_reliance_ratio"] = held.agent_body / max(held.recorded, 1e-12)
-    for key in ("late_demos_colour_effect", "holdout_late_demos_colour_effect", "constraint_colour_effect"):
-        values = [e[key] for e in s.evaluations if e.get(key) is not None]
-        if values:
-            found[key] = _last(values)
-    aucs = [row["constraint_auc"] for row in s.learner_curve if row.get("constraint_auc") is not None]
-    if aucs:
-        found["constraint_auc"] = float(np.mean(aucs[-max(1, len(aucs) // 5) :]))
-    return found
 
 
 def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None, as_archived: bool = False) -> Path:
     """Write DIR/report.md (and its PNGs) and DIR/report.json from the runs in `out` and the `archive` (see
     `gather` for `as_archived`); returns report.md's path."""
     records = gather(spec, out, archive, as_archived)
-    groups = _group(spec, records)
+    groups = group(spec, records)
     shared = ", ".join(f"`{o}`" for o in spec.overrides) or "–"
     where = "" if archive is None else f" Archive: `{archive.root}`."
     parts = [
@@ -399,7 +233,7 @@ def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None
         "",
         "Final: the mean of each run's last 3 evaluations; best: its best evaluation. Mean ± sample std over seeds.",
         "",
-        *_success_table(spec, groups),
+        *success_table(spec, groups),
         "",
         *_figures(spec, records, out),
     ]
@@ -407,34 +241,34 @@ def write_report(spec: ExperimentSpec, out: Path, archive: Archive | None = None
         ("## Every run", "Reliance ratio: D on the late frames of up to 10 training demos replayed in the agent's "
          "body over D on them as recorded, at the last checkpoint. Critic targets clipped: the share of the target "
          "distribution's mass the projection moves onto the support's ends, over the last 20% of learner rows, and "
-         "its largest row.", _seed_table(records)),
+         "its largest row.", seed_table(records)),
         ("## Discriminator: train vs held-out demonstrations (paper Figure 10)",
          "Accuracies are means over the last 20% of learner rows; D on demos over the last 20% of evaluations "
          "(at least 3); D on agent frames is the evaluator's episodes, the reward the agent's behaviour earns. "
          "A D that rewards the task scores held-out demos like training ones (gap near 0).",
-         [*_discriminator_table(groups), "", *_demo_scores(spec, records, out)]),
+         [*discriminator_table(groups), "", *_demo_scores(spec, records, out)]),
         ("## The TRAIL constraint's state",
          "Means over the last 20% of learner rows. An accuracy of ½ is no evidence on its own that the constraint "
          "binds: with both sets at one bound it reads ½, counts as violated (active on every step), and has a gap "
          "near 0 and almost no gradient. A constraint that binds is active on part of the steps and moves D. The "
          "last column is D's mean logit on late demo frames over the last 3 evaluations.",
-         _constraint_table(records)),
+         constraint_table(records)),
         ("## Where the colour effect sits",
          "The colour effect is D's mean logit on frames as recorded minus on the same frames in the agent's body "
          "(the same states, other looks), over the last 3 evaluations: on late demo frames, training and held-out, "
          "where the agent's reward is decided, and on the constraining frames, where TRAIL's constraint acts. The "
          "AUC is the share of constraining-set pairs in which the expert-context frame scores higher (½: D cannot "
          "rank them), over the last 20% of learner rows. An arm whose constraining sets hold demonstration states "
-         "is judged on the held-out reliance.", _colour_table(records)),
+         "is judged on the held-out reliance.", colour_table(records)),
         ("## Does D use the appearance?",
          "Mean D(s) of the last checkpoint on the second half of up to 10 training demonstrations, as recorded and "
          "replayed (same seed, same actions, so the same physics) in the agent's env, whose body looks different. "
-         "A D that rewards the task scores both alike.", _reliance_table(records)),
+         "A D that rewards the task scores both alike.", reliance_table(records)),
         ("## Actor early stopping", "Share of actor episodes AES ended, and the step they ended at.",
-         _aes_table(records)),
+         aes_table(records)),
         ("## Expert progress within the first K frames",
          "Median share of the tool centre point's approach to the task's first prop made by frame K: a constraining "
-         "set of the first K frames holds this much task progress.", _progress_table(spec, records)),
+         "set of the first K frames holds this much task progress.", progress_table(spec, records)),
     ]  # fmt: skip
     for title, intro, body in sections:
         if any(body):
