@@ -122,7 +122,7 @@ class Sender:
         points = [point for point in map(point_of, rows) if point is not None]
         if not points:
             return 0
-        most = 0
+        most, decoded = 0, {}  # each media file read once, whatever the trackers
         self.last_step = max([self.last_step, *(p.step for p in points if p.step_key == "learner_step")])
         for name, tracker in list(self.trackers.items()):
             sent = self.sent[name]
@@ -131,7 +131,7 @@ class Sender:
                 tracker.send(new)
                 for point in new:
                     if point.media is not None:
-                        self._media(tracker, point)
+                        self._media(tracker, point, decoded)
                 tracker.flush()
             except Exception as error:
                 self._drop(name, error)
@@ -142,17 +142,23 @@ class Sender:
         self._save()
         return most
 
-    def _media(self, tracker: Tracker, point: Point) -> None:
+    def _media(self, tracker: Tracker, point: Point, decoded: dict[str, Any]) -> None:
+        """Send a media row's images (and video) to `tracker`; `decoded` keeps each file's arrays and images for
+        the next tracker of the same `send` (None: the file could not be read)."""
         from trail.media import load_media
         from trail.recording import media_images
 
         relative = str(point.media)
-        try:
-            arrays = load_media(self.run.path, relative)
-            images = media_images(arrays, relative)
-        except (OSError, ValueError, KeyError) as error:  # a media file gone or damaged: the scalars still go
-            log.warning("tracking skipped media %s: %s", point.media, error)
+        if relative not in decoded:
+            try:
+                arrays = load_media(self.run.path, relative)
+                decoded[relative] = (arrays, media_images(arrays, relative))
+            except (OSError, ValueError, KeyError) as error:  # a media file gone or damaged: the scalars still go
+                log.warning("tracking skipped media %s: %s", point.media, error)
+                decoded[relative] = None
+        if decoded[relative] is None:
             return
+        arrays, images = decoded[relative]
         for entity, image in images.items():
             tracker.image(point, entity.replace("/", "_"), image)
         if "video" in arrays:
