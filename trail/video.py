@@ -24,6 +24,12 @@ def caption(scores: Sequence[float], rewards: Sequence[float], t: int, episode: 
     return "  ".join(parts)
 
 
+def upscaled_size(height: int, width: int, side: int) -> tuple[int, int]:
+    """(width, height) of a frame upscaled until its short side is at least `side` (never downscaled)."""
+    scale = max(1.0, side / min(height, width))
+    return round(width * scale), round(height * scale)
+
+
 def captioned(frames: Sequence[np.ndarray], scores: Sequence[float], rewards: Sequence[float], side: int,
               episode: int | None = None) -> Iterator[np.ndarray]:  # fmt: skip
     """The frames (RGB uint8) upscaled by nearest neighbour until their short side is at least `side`, each with
@@ -32,9 +38,7 @@ def captioned(frames: Sequence[np.ndarray], scores: Sequence[float], rewards: Se
 
     if not len(frames):
         return
-    height, width = frames[0].shape[:2]
-    scale = max(1.0, side / min(height, width))
-    size = (round(width * scale), round(height * scale))
+    size = upscaled_size(*frames[0].shape[:2], side)
     font = 0.5 if min(size) >= 256 else 0.35  # the caption fits a 128-pixel frame
     for t, frame in enumerate(frames):
         image = cv2.resize(np.ascontiguousarray(frame), size, interpolation=cv2.INTER_NEAREST)

@@ -136,13 +136,11 @@ def write_video(path: str | Path, results: Sequence[EpisodeResult]) -> int:
     """
     import cv2
 
-    from trail.video import captioned
+    from trail.video import captioned, upscaled_size
 
     target = Path(path)
     staging = target.with_name(f".{target.stem}.tmp-{os.getpid()}{target.suffix}")
-    height, width = results[0].frames[0].shape[:2]
-    scale = max(1.0, VIDEO_SIZE / min(height, width))
-    size = (round(width * scale), round(height * scale))
+    size = upscaled_size(*results[0].frames[0].shape[:2], VIDEO_SIZE)
     writer = cv2.VideoWriter(str(staging), cv2.VideoWriter_fourcc(*"mp4v"), VIDEO_FPS, size)
     count = 0
     try:

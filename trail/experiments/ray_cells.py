@@ -21,12 +21,10 @@ from trail.config import Config
 
 @dataclasses.dataclass
 class RayCells:
-    """The cluster a matrix's cells join: its address, its CPUs when the matrix started, and whether this driver
-    started it (and so stops it at the end)."""
+    """The cluster a matrix's cells join: its address and its CPUs when the matrix started."""
 
     address: str
     cpus: float
-    owned: bool
 
     def overrides(self, config: Config) -> list[str]:
         """What turns a cell's trail-launch into a run on this cluster. Its learner's torch threads follow its CPU
@@ -45,7 +43,8 @@ class RayCells:
 
 
 def demand(config: Config) -> float:
-    """The Ray CPUs a cell's roles reserve (as trail-launch --backend ray places them)."""
+    """The Ray CPUs a cell's roles reserve (as trail-launch --backend ray places them); imported when asked,
+    as trail.backends.ray_launch imports Ray, which must not be imported before its environment is set."""
     from trail.backends.ray_launch import needed_cpus
 
     return needed_cpus(config)
@@ -53,7 +52,6 @@ def demand(config: Config) -> float:
 
 def join(address: str | None) -> RayCells:
     """Join the cluster at `address`, or start a loopback head here when it is None."""
-    owned = address is None
     if address is None:
         from trail.backends import use_local_ray_environment
 
@@ -68,4 +66,4 @@ def join(address: str | None) -> RayCells:
         address = str(context.address_info["gcs_address"])
     else:
         ray.init(address=address, **options)
-    return RayCells(address, float(ray.cluster_resources().get("CPU", 0.0)), owned=owned)
+    return RayCells(address, float(ray.cluster_resources().get("CPU", 0.0)))
