@@ -21,8 +21,8 @@ import numpy as np
 import torch
 
 from trail.actors.early_stopping import EarlyStopping, NoEarlyStopping, early_stopping
+from trail.agent.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 from trail.config import Config, uses_discriminator
-from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 from trail.params import ParameterSource, ParamsBundle
 from trail.replay.sampler import ReplayError
 from trail.replay.storage import Chunk
@@ -298,7 +298,7 @@ class Actor:
 
 def heartbeat_file(log_dir: str | Path, actor_id: int) -> Path:
     """The file whose mtime is actor `actor_id`'s heartbeat (``logs/actor-<id>.alive``)."""
-    from trail.lifeline import alive_file
+    from trail.launch.lifeline import alive_file
 
     return alive_file(log_dir, f"actor-{actor_id}")
 
@@ -315,15 +315,15 @@ def actor_process(config: Config, actor_id: int, replay_handle: Any, params_hand
     `stop`).
     """
     from trail.envs import env_from_config
-    from trail.lifeline import Heartbeat, become_role
-    from trail.metrics import MetricsWriter
-    from trail.rundir import RunDir
+    from trail.launch.lifeline import Heartbeat, become_role
+    from trail.launch.rundir import RunDir
+    from trail.telemetry.metrics import MetricsWriter
 
     torch.set_num_threads(1)  # one core per actor; the learner gets the rest
     writer, log, beat = None, None, None
     seeds = env_seeds(seed, config.actor.envs_per_actor)
     if run_dir is not None:
-        from trail.proclog import record_failure, setup_process_logging
+        from trail.telemetry.proclog import record_failure, setup_process_logging
 
         become_role()
         run = RunDir(run_dir)

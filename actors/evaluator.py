@@ -22,14 +22,14 @@ import numpy as np
 import torch
 
 from trail.actors.actor import ActingNetworks
+from trail.agent.saliency import discriminator_saliency
 from trail.config import Config, demos_look_different, uses_discriminator
 from trail.demos.replays import LateFrames, late_frames, paired_frames
-from trail.lifeline import Heartbeat, alive_file, become_role
-from trail.media import EVAL_EPISODE, spaced_indices
+from trail.launch.lifeline import Heartbeat, alive_file, become_role
 from trail.observations import camera_keys
 from trail.params import ParameterSource, ParamsBundle
-from trail.saliency import discriminator_saliency
-from trail.video import VIDEO_FPS
+from trail.telemetry.media import EVAL_EPISODE, spaced_indices
+from trail.telemetry.video import VIDEO_FPS
 
 log = logging.getLogger(__name__)
 SCORE_BATCH = 256  # frames per discriminator forward pass when scoring stored frames
@@ -299,10 +299,10 @@ def evaluator_process(config: Config, run_dir: str, params_handle: Any, stop: An
     """
     from trail.demos.datasets import load_demos
     from trail.envs import env_from_config
-    from trail.media import save_media
-    from trail.metrics import MetricsWriter
-    from trail.proclog import record_failure, setup_process_logging
-    from trail.rundir import RunDir, RunDirError
+    from trail.launch.rundir import RunDir, RunDirError
+    from trail.telemetry.media import save_media
+    from trail.telemetry.metrics import MetricsWriter
+    from trail.telemetry.proclog import record_failure, setup_process_logging
 
     become_role()
     torch.set_num_threads(1)

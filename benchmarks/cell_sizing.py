@@ -34,7 +34,7 @@ import psutil
 from trail.experiments.ray_cells import demand
 from trail.experiments.runner import launch_command, plan_run, shared_demos
 from trail.experiments.spec import build_spec, config_dirs, read_spec_file
-from trail.metrics import MetricsFollower
+from trail.telemetry.metrics import MetricsFollower
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -45,10 +45,10 @@ import yaml
 from scipy.stats import spearmanr
 
 from trail.actors.early_stopping import AdaptiveEarlyStopping
+from trail.agent.losses import imitation_reward
+from trail.agent.networks import discriminator_from_config
 from trail.config import Config, demo_rows, validate_config
 from trail.learner.discriminator import discriminator_step
-from trail.losses import imitation_reward
-from trail.networks import discriminator_from_config
 from trail.tasks import make
 from trail.tasks.experts import scripted_expert
 

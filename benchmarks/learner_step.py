@@ -3,8 +3,8 @@
 * new: `Learner.step` as configured by default (`learner.compile`: inductor-compiled pixel encoders; on
   CUDA `learner.precision` auto = bf16 autocast).
 * old: the path before issue 19, behind its switches: `learner.compile=false`, float32, torch's own
-  `InstanceNorm2d` in place of `trail.networks.instance_norm` (the same statistics through batch norm) and
-  `F.interpolate(mode="area")` in place of `trail.networks.area_weights` (the same resize).
+  `InstanceNorm2d` in place of `trail.agent.networks.instance_norm` (the same statistics through batch norm) and
+  `F.interpolate(mode="area")` in place of `trail.agent.networks.area_weights` (the same resize).
 * bare: only the network work of one TRAIL update, compiled like the new path: discriminator
   forward/backward/Adam on expert, agent and constraining frames, the reward forward on next frames, target
   forward, critic and policy forward/backward/Adam. The learner adds augmentation, metrics and bookkeeping.
@@ -32,12 +32,12 @@ from pathlib import Path
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-import trail.networks
-from trail import losses
+import trail.agent.networks
+from trail.agent import losses
+from trail.agent.networks import ActorCritic, Discriminator
 from trail.batch import take
 from trail.config import demo_rows, validate_config
 from trail.learner import Learner
-from trail.networks import ActorCritic, Discriminator
 from trail.synthetic import SyntheticPixels, pixel_spaces
 
 
@@ -95,13 +95,13 @@ def _old_to_float_images(frames: torch.Tensor, size: int | None = None) -> torch
 @contextlib.contextmanager
 def old_kernels() -> Iterator[None]:
     """The encoders' kernels as before issue 19: torch's InstanceNorm2d module call and its area resize."""
-    fast = trail.networks.instance_norm, trail.networks.to_float_images
-    trail.networks.instance_norm = lambda norm, x: norm(x)
-    trail.networks.to_float_images = _old_to_float_images
+    fast = trail.agent.networks.instance_norm, trail.agent.networks.to_float_images
+    trail.agent.networks.instance_norm = lambda norm, x: norm(x)
+    trail.agent.networks.to_float_images = _old_to_float_images
     try:
         yield
     finally:
-        trail.networks.instance_norm, trail.networks.to_float_images = fast
+        trail.agent.networks.instance_norm, trail.agent.networks.to_float_images = fast
 
 
 def matmul_gflops(device: torch.device, size: int = 1024, steps: int = 20) -> float:

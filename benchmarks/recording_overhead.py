@@ -22,7 +22,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from trail.metrics import read_metrics
+from trail.telemetry.metrics import read_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
 

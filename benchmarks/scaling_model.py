@@ -19,15 +19,15 @@ import time
 
 import numpy as np
 
-from trail.backends import use_local_ray_environment
+from trail.launch import use_local_ray_environment
 
 use_local_ray_environment()
 import ray  # noqa: E402
 
 from trail.actors.actor import ActingNetworks  # noqa: E402
-from trail.backends.ray_cluster import ParameterServer, RayParametersHandle, RemoteReplay, ReplayOwner  # noqa: E402
 from trail.config import load_config  # noqa: E402
 from trail.envs import env_from_config  # noqa: E402
+from trail.launch.ray_cluster import ParameterServer, RayParametersHandle, RemoteReplay, ReplayOwner  # noqa: E402
 from trail.replay.client import episode_chunks  # noqa: E402
 
 

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from trail.agent.networks import discriminator_from_config
 from trail.envs import env_from_config
+from trail.launch.rundir import RunDir
 from trail.learner.checkpoint import latest_checkpoint, load_checkpoint
-from trail.networks import discriminator_from_config
 from trail.replay.storage import FINAL
-from trail.rundir import RunDir
 
 
 def measure(run_dir: Path) -> dict[str, float]:

@@ -1,5 +1,5 @@
 # The reduced configuration CI runs end to end: 2 actors on pixels, small images, narrow networks, a few
-# recorded demonstrations, a short budget of learner steps (tests/backends/test_local.py; about a minute on 2
+# recorded demonstrations, a short budget of learner steps (tests/launch/test_local.py; about a minute on 2
 # idle cores). The run ends on its steps: the wall limit and the stop timeout only guard against a hang, so
 # that a machine of any speed ends it the same way.
 env:

@@ -11,10 +11,10 @@ from collections.abc import Iterable, Mapping, Sequence
 import torch
 from torch import Tensor
 
-from trail import losses
-from trail.augment import augment_cameras
+from trail.agent import losses
+from trail.agent.augment import augment_cameras
+from trail.agent.networks import Discriminator
 from trail.device import autocast
-from trail.networks import Discriminator
 from trail.sections import DiscriminatorConfig
 
 Observation = Mapping[str, Tensor]

@@ -14,13 +14,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from trail import losses
+from trail.agent import losses
+from trail.agent.networks import Discriminator, actor_critic_from_config, discriminator_from_config
 from trail.batch import Batch, flatten_steps, take
 from trail.config import Config, reward_range, uses_discriminator
 from trail.device import autocast, precision_dtype, resolve_device
 from trail.learner.discriminator import discriminator_step
-from trail.media import CONSTRAINT_SETS
-from trail.networks import Discriminator, actor_critic_from_config, discriminator_from_config
+from trail.telemetry.media import CONSTRAINT_SETS
 
 ParamsBundle = dict[str, Any]
 log = logging.getLogger(__name__)

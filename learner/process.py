@@ -15,6 +15,7 @@ from typing import Any
 import torch
 
 from trail.config import Config, config_to_yaml, constraint_set_size
+from trail.launch.lifeline import become_role
 from trail.learner.checkpoint import (
     REPLAY_FILE,
     checkpoint_path,
@@ -24,10 +25,9 @@ from trail.learner.checkpoint import (
 )
 from trail.learner.learner import Learner
 from trail.learner.loop import LearnerLoop
-from trail.lifeline import become_role
-from trail.media import save_media
-from trail.metrics import MetricsWriter
 from trail.replay.sampler import ReplayError
+from trail.telemetry.media import save_media
+from trail.telemetry.metrics import MetricsWriter
 
 _WAIT_NOTE_SECONDS = 30.0
 
@@ -136,8 +136,8 @@ def learner_process(config: Config, run_dir: str, spaces: tuple[Any, Any], repla
                     resume_from: str | None, stop: Any, done: Any, actors_stopped: Any) -> None:  # fmt: skip
     """Spawn entry point: sets `done` when the step budget is reached, checkpoints once `actors_stopped`."""
     from trail.demos.datasets import load_demos
-    from trail.proclog import record_failure, setup_process_logging
-    from trail.rundir import RunDir
+    from trail.launch.rundir import RunDir
+    from trail.telemetry.proclog import record_failure, setup_process_logging
 
     become_role()
     torch.set_num_threads(learner_threads(config))

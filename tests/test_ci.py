@@ -87,7 +87,7 @@ def _imported_modules(path: Path, root: Path = ROOT) -> list[str]:
 
 def test_no_test_module_imports_from_another_test_module():
     # A test module can skip at import (a missing extra), and so would every module importing from it: shared
-    # helpers live in modules without tests (tests/extras.py, tests/backends/runs.py, ...).
+    # helpers live in modules without tests (tests/extras.py, tests/launch/runs.py, ...).
     offending = [
         f"{path.relative_to(ROOT)} imports {name}"
         for path in sorted((ROOT / "tests").rglob("*.py"))
@@ -124,7 +124,7 @@ def test_without_the_optional_extras_the_suite_collects_and_each_skip_names_its_
 
 def test_ci_runs_the_slow_fault_tests_and_ends_by_checking_no_tracked_file_changed():
     script = (ROOT / ".ci" / "run").read_text()
-    assert "tests/backends/test_faults.py tests/backends/test_ray_two_nodes.py" in script
+    assert "tests/launch/test_faults.py tests/launch/test_ray_two_nodes.py" in script
     steps = [line for line in script.splitlines() if line and not line.startswith((" ", "#", "fi", "if"))]
     assert steps[-1] == "changed=$(git status --porcelain --untracked-files=no)", steps[-3:]
     assert "TRAIL_WRITE_DOCS" not in script  # CI never refreshes the committed screenshot

@@ -45,6 +45,7 @@ from trail.demos.store import write_dataset
 from trail.envs import env_from_config
 from trail.experiments.analysis import EVALUATION_KEYS, demo_score_curve, summarize_run
 from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
+from trail.launch.rundir import RunDir, RunDirError
 from trail.learner.checkpoint import (
     LEARNER_FILE,
     MANIFEST_FILE,
@@ -55,11 +56,10 @@ from trail.learner.checkpoint import (
     verify_checkpoint,
 )
 from trail.learner.learner import Learner
-from trail.metrics import MetricsWriter, read_metrics
-from trail.plotting import PlotError, load_curve
-from trail.recording import RecordingError, check_recording, recording_stream
 from trail.replay import ReplayCheckpointError, load_replay, save_replay
-from trail.rundir import RunDir, RunDirError
+from trail.telemetry.metrics import MetricsWriter, read_metrics
+from trail.telemetry.plotting import PlotError, load_curve
+from trail.telemetry.recording import RecordingError, check_recording, recording_stream
 from trail.teleop.session import Staging
 
 ROOT = Path(__file__).resolve().parents[1]

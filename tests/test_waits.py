@@ -25,7 +25,7 @@ ALLOWED = {
     ("learner/test_checkpoint.py", "test_the_manifest_records_when_the_save_began", "wall-clock bound"): (
         "an ordering of timestamps (before <= written <= after), true at any speed"
     ),
-    ("backends/test_supervision.py", "test_a_heartbeat_touches_its_file_at_most_once_a_period", "wall-clock bound"): (
+    ("launch/test_supervision.py", "test_a_heartbeat_touches_its_file_at_most_once_a_period", "wall-clock bound"): (
         "a start stamped 3 s in the past: the silence measured from it only grows, at any speed"
     ),
 }
@@ -137,5 +137,5 @@ def test_no_test_waits_for_a_time_outside_the_allow_list():
                 used.add((relative, function, rule))
             else:
                 found.append(f"tests/{relative}:{line} in {function}: {rule}")
-    assert found == [], "wait for the event instead (see tests/backends/runs.py wait_for):\n" + "\n".join(found)
+    assert found == [], "wait for the event instead (see tests/launch/runs.py wait_for):\n" + "\n".join(found)
     assert used == set(ALLOWED), f"allow-list entries that match nothing any more: {set(ALLOWED) - used}"

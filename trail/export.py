@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from trail.networks import ActorCritic
+from trail.agent.networks import ActorCritic
 from trail.observations import area_bins
 
 if TYPE_CHECKING:

@@ -10,7 +10,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-# The TRAIL constraint's terms and rules (trail.losses.trail_constraint_term, constraint_violated): named once.
+# The TRAIL constraint's terms and rules (trail.agent.losses.trail_constraint_term, constraint_violated): named once.
 ConstraintLoss = Literal["reversed", "flipped_labels", "symmetric", "pairwise"]
 ConstraintRule = Literal["accuracy", "score_gap", "auc"]
 
@@ -117,7 +117,7 @@ class DiscriminatorConfig(Section):
     # the other (|AUC - 1/2| > 0.1).
     constraint_rule: ConstraintRule = "accuracy"
     # How the loss weighs its sets: each set's mean alike, or Eq. 3's sums over N expert-agent pairs per G
-    # (trail.losses.set_weights; the same as mean when the constraining sets are as large as the expert rows).
+    # (trail.agent.losses.set_weights; the same as mean when the constraining sets are as large as the expert rows).
     set_reduction: Literal["mean", "sum"] = "mean"
     # Weight of the penalty sum(logit^2) / (the batch's expert + agent rows) over every row D scores (0 = off):
     # keeps logits finite without the saturation a tanh bound brings. Every row weighs the same in every method.

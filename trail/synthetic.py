@@ -150,9 +150,9 @@ SYNTHETIC_FRAMES = np.random.default_rng(0).integers(0, 255, (11, 32, 32, 3), dt
 def synthetic_run(run: Path, with_media: bool = True, start: float | None = None) -> None:
     """A small run's metrics.jsonl: learner, actor and evaluator rows with every recorded key, and (with
     `with_media`) an evaluation episode and TRAIL constraining sets under DIR/media."""
-    from trail import media
-    from trail.metrics import MetricsWriter
-    from trail.recording import EVALUATOR_SCALARS, LEARNER_SCALARS
+    from trail.telemetry import media
+    from trail.telemetry.metrics import MetricsWriter
+    from trail.telemetry.recording import EVALUATOR_SCALARS, LEARNER_SCALARS
 
     run.mkdir(parents=True, exist_ok=True)
     start = time.time() if start is None else start

@@ -30,12 +30,12 @@ from trail.demos.record import record
 from trail.demos.replays import LateFrames
 from trail.demos.store import dataset_ids, write_dataset
 from trail.envs import env_from_config
+from trail.launch.rundir import RunDir, demo_variant
 from trail.learner.learner import Learner
-from trail.media import EVAL_EPISODE, load_media, save_media
-from trail.metrics import read_metrics
 from trail.params import SharedParameters
-from trail.rundir import RunDir, demo_variant
 from trail.sections import RerunConfig
+from trail.telemetry.media import EVAL_EPISODE, load_media, save_media
+from trail.telemetry.metrics import read_metrics
 
 LENGTH = 20
 ROW_KEYS = {"time", "role", "learner_step", "param_version", "eval_episodes", "eval_return", "eval_success",

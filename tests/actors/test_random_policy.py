@@ -13,9 +13,9 @@ from trail.actors.random_policy import (
 )
 from trail.config import validate_config
 from trail.envs import env_from_config
+from trail.launch.rundir import RunDir, demo_variant, ensure_demos
 from trail.replay import LocalReplay
 from trail.replay.client import episode_chunks
-from trail.rundir import RunDir, demo_variant, ensure_demos
 
 
 def test_random_tables_are_twins_that_differ_only_in_the_settings_appearance(tmp_path):

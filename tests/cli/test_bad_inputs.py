@@ -21,11 +21,11 @@ from trail.cli.launch import main as launch_main
 from trail.cli.plot import main as plot_main
 from trail.config import validate_config
 from trail.envs import env_from_config
+from trail.launch.rundir import RunDir
 from trail.learner.checkpoint import LEARNER_FILE, save_checkpoint
 from trail.learner.learner import Learner
-from trail.metrics import MetricsWriter
-from trail.recording import RECORDING_FILE, recording_stream
-from trail.rundir import RunDir
+from trail.telemetry.metrics import MetricsWriter
+from trail.telemetry.recording import RECORDING_FILE, recording_stream
 
 ROOT = Path(__file__).resolve().parents[2]
 CI = str(ROOT / "configs" / "ci.yaml")

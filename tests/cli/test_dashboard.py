@@ -17,8 +17,8 @@ from PIL import Image
 
 from tests.extras import reason
 from trail.cli.dashboard import main, run_names, viewer_command, web_url
-from trail.recording import RECORDING_FILE, RunRecorder
 from trail.synthetic import synthetic_run
+from trail.telemetry.recording import RECORDING_FILE, RunRecorder
 from trail.testing import free_port, get
 
 

@@ -17,9 +17,9 @@ from trail.config import validate_config
 from trail.demos.record import HOLDOUT_SEED_OFFSET, record
 from trail.demos.store import dataset_ids, write_dataset
 from trail.envs import env_from_config
+from trail.launch.rundir import RunDir, demo_variant
 from trail.learner.checkpoint import LEARNER_FILE, latest_checkpoint, save_checkpoint
 from trail.learner.learner import Learner
-from trail.rundir import RunDir, demo_variant
 
 LENGTH, STEPS = 20, 1234
 SUMMARY = r"success (\d\.\d{3}) ± (\d\.\d{3}) \((\d+) episodes\), return (\d+\.\d)"

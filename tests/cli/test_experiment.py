@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from trail.cli.experiment import main
-from trail.metrics import read_metrics
+from trail.telemetry.metrics import read_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
 

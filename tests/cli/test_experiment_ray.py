@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from tests.backends.runs import LOOPBACK, listening
 from tests.extras import reason
+from tests.launch.runs import LOOPBACK, listening
 
 pytest.importorskip("ray", reason=reason("ray"))
 pytestmark = pytest.mark.slow
@@ -55,7 +55,7 @@ def _alive(pid: int | None) -> bool:
 
 
 def _learner_step(run: Path) -> int:
-    from trail.metrics import read_metrics
+    from trail.telemetry.metrics import read_metrics
 
     rows = read_metrics(run / "metrics.jsonl", "learner") if (run / "metrics.jsonl").exists() else []
     return max((int(r["learner_step"]) for r in rows), default=0)

@@ -15,7 +15,7 @@ import pytest
 from trail.demos.loading import load_episodes
 from trail.demos.store import dataset_ids
 from trail.learner.checkpoint import checkpoint_step, list_checkpoints
-from trail.metrics import read_metrics
+from trail.telemetry.metrics import read_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
 CI = str(ROOT / "configs" / "ci.yaml")

@@ -21,7 +21,7 @@ from minari.data_collector import EpisodeBuffer
 
 from tests.extras import reason
 from trail.learner.checkpoint import checkpoint_step, list_checkpoints
-from trail.metrics import read_metrics
+from trail.telemetry.metrics import read_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
 CI = str(ROOT / "configs" / "ci.yaml")
@@ -168,8 +168,8 @@ def _live_and_exported(run: Path, tmp_path: Path, name: str) -> tuple[np.ndarray
     from trail.cli.export import main as export_main
     from trail.envs import env_from_config
     from trail.export import user_env
+    from trail.launch.rundir import RunDir
     from trail.learner.checkpoint import load_checkpoint
-    from trail.rundir import RunDir
 
     out = tmp_path / name
     with warnings.catch_warnings(record=True) as caught:

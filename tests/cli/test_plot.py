@@ -11,8 +11,8 @@ from PIL import Image
 
 from trail.cli.plot import main
 from trail.config import config_to_yaml, load_config, validate_config
-from trail.metrics import MetricsWriter
-from trail.plotting import actor_steps_at, group_curves, load_curve, mean_curve, method_label
+from trail.telemetry.metrics import MetricsWriter
+from trail.telemetry.plotting import actor_steps_at, group_curves, load_curve, mean_curve, method_label
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 T0 = 1_700_000_000.0

@@ -11,7 +11,7 @@ import pytest
 from tests.extras import reason
 from trail.cli.track import main
 from trail.config import load_config
-from trail.rundir import RunDir
+from trail.launch.rundir import RunDir
 from trail.synthetic import synthetic_run
 from trail.tracking.forwarder import read_state
 

@@ -8,8 +8,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from trail.config import load_config
-from trail.metrics import MetricsWriter
-from trail.rundir import RunDir
+from trail.launch.rundir import RunDir
+from trail.telemetry.metrics import MetricsWriter
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 T0 = 1_700_000_000.0

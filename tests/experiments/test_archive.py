@@ -18,7 +18,7 @@ from trail.experiments.archive import Archive, config_digest
 from trail.experiments.report import planned_digest, write_report
 from trail.experiments.runner import plan_run
 from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
-from trail.rundir import RunDir
+from trail.launch.rundir import RunDir
 
 
 def test_the_digest_ignores_the_wall_safety_the_demo_paths_and_the_recording_but_not_what_is_measured():

@@ -12,7 +12,7 @@ from tests.experiments.fakes import write_run
 from trail.experiments.analysis import expert_progress, mean_std, summarize_run
 from trail.experiments.report import write_report
 from trail.experiments.spec import build_spec, config_dirs
-from trail.rundir import RunDir
+from trail.launch.rundir import RunDir
 
 
 def test_the_summary_counts_restarted_actors_and_averages_the_last_evaluations(tmp_path, demos):
@@ -111,12 +111,12 @@ def test_appearance_reliance_replays_demos_in_the_agent_body(tmp_path, uses_bit,
     """A D trained to read body_appearance scores the replayed demos like an agent; one that ignores it does not."""
     import torch
 
+    from trail.agent.networks import discriminator_from_config
     from trail.config import validate_config
     from trail.envs import env_from_config
     from trail.experiments.analysis import appearance_reliance
+    from trail.launch.rundir import ensure_demos
     from trail.learner.checkpoint import save_checkpoint
-    from trail.networks import discriminator_from_config
-    from trail.rundir import ensure_demos
 
     config = validate_config({
         "env": {"task": "jaco/reach", "observation": "features", "episode_length": 20,

@@ -11,7 +11,7 @@ import pytest
 from trail.config import load_config
 from trail.experiments.runner import ExperimentRunner, launch_command, plan_run
 from trail.experiments.spec import SpecError, build_spec, config_dirs, read_spec_file
-from trail.rundir import RunDir
+from trail.launch.rundir import RunDir
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

@@ -5,9 +5,9 @@ import copy
 import pytest
 import torch
 
+from trail.agent.networks import Discriminator, discriminator_from_config
 from trail.config import validate_config
 from trail.learner.discriminator import discriminator_step, gradient_norm
-from trail.networks import Discriminator, discriminator_from_config
 from trail.sections import DiscriminatorConfig
 from trail.synthetic import features_spaces
 

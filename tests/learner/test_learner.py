@@ -10,11 +10,11 @@ import pytest
 import torch
 
 from tests.learner.setups import pixel_setup, small_config
+from trail.agent.losses import imitation_reward
 from trail.batch import Batch
 from trail.config import reward_range
 from trail.learner import Learner
 from trail.learner.diagnostics import spurious_feature_run
-from trail.losses import imitation_reward
 from trail.synthetic import SyntheticPixels, pixel_spaces
 
 

@@ -11,8 +11,8 @@ import pytest
 from trail.config import validate_config
 from trail.demos.episodes import DemoError
 from trail.demos.loading import load_episodes
+from trail.launch.rundir import RunDir, ensure_demos
 from trail.replay import LocalReplay
-from trail.rundir import RunDir, ensure_demos
 from trail.tasks import make
 from trail.teleop.commands import Command
 from trail.teleop.session import ENDED, PAUSED, READY, RUNNING, TeleopSession, splits

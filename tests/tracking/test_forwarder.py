@@ -13,8 +13,8 @@ import pytest
 
 from tests.extras import reason
 from trail.config import load_config
-from trail.metrics import MetricsWriter, read_metrics, rewind
 from trail.synthetic import synthetic_run
+from trail.telemetry.metrics import MetricsWriter, read_metrics, rewind
 from trail.tracking.forwarder import STATE_FILE, Sender, TrackingForwarder, read_state
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from tests.extras import reason
-from trail.metrics import read_metrics
+from trail.telemetry.metrics import read_metrics
 from trail.tracking.forwarder import read_state
 
 pytestmark = pytest.mark.slow

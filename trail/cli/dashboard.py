@@ -41,7 +41,7 @@ def run_names(runs: Sequence[Path]) -> dict[str, Path]:
 
 
 def _check(args: argparse.Namespace) -> list[Path]:
-    from trail.recording import RECORDING_FILE, RecordingError, check_recording
+    from trail.telemetry.recording import RECORDING_FILE, RecordingError, check_recording
 
     for port in (args.port, args.grpc_port):
         if not 1 <= port <= 65535:
@@ -66,7 +66,7 @@ def _check(args: argparse.Namespace) -> list[Path]:
 
 def viewer_command(recording: Path, *, web: bool, port: int, grpc_port: int) -> list[str]:
     """The `rerun` command that opens `recording` on localhost: the native viewer, or the web viewer."""
-    from trail.recording import local_viewer_command
+    from trail.telemetry.recording import local_viewer_command
 
     command = local_viewer_command(str(recording), port=grpc_port)
     if web:
@@ -75,7 +75,7 @@ def viewer_command(recording: Path, *, web: bool, port: int, grpc_port: int) -> 
 
 
 def web_url(port: int, grpc_port: int) -> str:
-    from trail.recording import grpc_url
+    from trail.telemetry.recording import grpc_url
 
     return f"http://127.0.0.1:{port}/?url={urllib.parse.quote(grpc_url(f'127.0.0.1:{grpc_port}'), safe=':/')}"
 
@@ -105,7 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         runs = _check(args)
     except UsageError as error:
         return fail(PROG, error)
-    from trail.recording import RECORDING_FILE, write_comparison
+    from trail.telemetry.recording import RECORDING_FILE, write_comparison
 
     with tempfile.TemporaryDirectory(prefix="trail-dashboard-") as scratch:
         if len(runs) == 1:

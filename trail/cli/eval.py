@@ -15,10 +15,10 @@ if TYPE_CHECKING:
     from trail.actors.actor import ActingNetworks
     from trail.actors.evaluator import EpisodeResult
     from trail.config import Config
-    from trail.rundir import RunDir
+    from trail.launch.rundir import RunDir
 
 from trail.cli.common import Parser, UsageError, add_checkpoint_argument, add_set_argument, fail
-from trail.video import VIDEO_FPS
+from trail.telemetry.video import VIDEO_FPS
 
 PROG = "trail-eval"
 FRESH_SEED_OFFSET = 500_000  # fresh seeds start at eval.seed + this, away from the evaluator's own seeds
@@ -136,7 +136,7 @@ def write_video(path: str | Path, results: Sequence[EpisodeResult]) -> int:
     """
     import cv2
 
-    from trail.video import captioned, upscaled_size
+    from trail.telemetry.video import captioned, upscaled_size
 
     target = Path(path)
     staging = target.with_name(f".{target.stem}.tmp-{os.getpid()}{target.suffix}")
@@ -169,9 +169,9 @@ def _evaluate(args: argparse.Namespace, run: RunDir, config: Config, evaluated: 
     from trail.demos.datasets import load_demos
     from trail.demos.episodes import DemoError
     from trail.envs import env_from_config
+    from trail.launch.rundir import RunDirError
     from trail.learner.checkpoint import choose_checkpoint, load_learner_state
     from trail.observations import camera_keys
-    from trail.rundir import RunDirError
 
     file = choose_checkpoint(run.checkpoints, args.checkpoint)
     learner = load_learner_state(file)
@@ -222,8 +222,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # torch, MuJoCo and Minari load only now, so --help and usage errors stay fast.
     from trail.config import ConfigError
+    from trail.launch.rundir import RunDir, RunDirError
     from trail.learner.checkpoint import CheckpointError
-    from trail.rundir import RunDir, RunDirError
     from trail.tasks.gym_env import UserTaskError
     from trail.tasks.registry import TaskError
 

@@ -31,12 +31,12 @@ def export(args: argparse.Namespace) -> Path:
     """Build the policy from the run's config and checkpoint and write it; returns the sidecar's path."""
     import torch
 
+    from trail.agent.networks import actor_critic_from_config
     from trail.envs import env_from_config
     from trail.experiments.archive import config_digest
     from trail.export import ExportedPolicy, describe, env_bounds, env_input, write_export
+    from trail.launch.rundir import RunDir
     from trail.learner.checkpoint import checkpoint_step, choose_checkpoint, load_into, load_learner_state
-    from trail.networks import actor_critic_from_config
-    from trail.rundir import RunDir
 
     run = RunDir(args.run_dir)
     config = run.read_config()
@@ -78,8 +78,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from trail.config import ConfigError
     from trail.export import ExportError
+    from trail.launch.rundir import RunDirError
     from trail.learner.checkpoint import CheckpointError
-    from trail.rundir import RunDirError
     from trail.tasks.gym_env import UserTaskError
     from trail.tasks.registry import TaskError
 

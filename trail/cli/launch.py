@@ -11,7 +11,7 @@ from pathlib import Path
 
 from trail.cli.common import Parser, UsageError, add_set_argument, fail
 from trail.config import Config, ConfigError, config_to_yaml, load_config
-from trail.rundir import RunDir, RunDirError
+from trail.launch.rundir import RunDir, RunDirError
 
 PROG = "trail-launch"
 # Local actors beyond this many per core only queue for the CPU (each steps MuJoCo and two network forwards).
@@ -126,7 +126,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if config.launch.backend == "ray":
         if config.launch.ray_address is None:
-            from trail.backends import use_local_ray_environment
+            from trail.launch import use_local_ray_environment
 
             use_local_ray_environment()  # before ray is imported: it reads them then
         try:
@@ -140,7 +140,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from trail.demos.datasets import check_user_task
     from trail.demos.episodes import DemoError
     from trail.device import resolve_device
-    from trail.rundir import ensure_demos, with_demo_paths
+    from trail.launch.rundir import ensure_demos, with_demo_paths
     from trail.tasks.gym_env import UserTaskError, is_user_task
 
     try:
@@ -182,13 +182,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _run(args: argparse.Namespace, config: Config, run: RunDir, state: dict, resume_from: Path | None,
          notes: list[str]) -> tuple[int, str]:  # fmt: skip
     """From a checked, locked run directory to the run's end: the exit code and why it ended."""
-    from trail.backends.local import run_local
     from trail.demos.episodes import DemoError
+    from trail.launch.local import run_local
+    from trail.launch.rundir import ensure_demos
     from trail.learner.checkpoint import checkpoint_time, sweep_stale
-    from trail.metrics import rewind, superseded_file
-    from trail.proclog import setup_process_logging
-    from trail.rundir import ensure_demos
-    from trail.status import StatusDisplay
+    from trail.telemetry.metrics import rewind, superseded_file
+    from trail.telemetry.proclog import setup_process_logging
+    from trail.telemetry.status import StatusDisplay
 
     logger = setup_process_logging(run.logs, "launcher", capture_stderr=False)
     display = StatusDisplay()
@@ -217,7 +217,7 @@ def _run(args: argparse.Namespace, config: Config, run: RunDir, state: dict, res
     )
     logger.info("starting the run in %s", run.path)
     if config.launch.backend == "ray":
-        from trail.backends.ray_launch import run_ray
+        from trail.launch.ray_launch import run_ray
 
         code, reason = run_ray(config, run, resume_from=resume_from, display=display)
     else:

@@ -70,8 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as error:
         return fail(PROG, error)
 
-    from trail.plotting import PlotError, group_curves, load_curve, plot_curves
-    from trail.rundir import RunDirError
+    from trail.launch.rundir import RunDirError
+    from trail.telemetry.plotting import PlotError, group_curves, load_curve, plot_curves
 
     try:
         curves = [load_curve(run_dir, args.metric) for run_dir in args.run_dirs]

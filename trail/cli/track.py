@@ -89,8 +89,8 @@ def _send(where: Path, config: dict[str, Any], tracking: TrackingConfig, rows: l
 
 def send(run_dir: Path, args: argparse.Namespace) -> str:
     """Send one run."""
-    from trail.metrics import read_metrics
-    from trail.rundir import RunDir
+    from trail.launch.rundir import RunDir
+    from trail.telemetry.metrics import read_metrics
 
     run = RunDir(run_dir)
     lock = run.lock()  # a live launcher forwards its own rows; two senders would send them twice
@@ -155,7 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from trail.config import ConfigError
     from trail.experiments.spec import SpecError
-    from trail.rundir import RunDirError
+    from trail.launch.rundir import RunDirError
 
     code = 0
     jobs = [lambda run=run: [send(run, args)] for run in runs]

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from trail.metrics import read_metrics
+from trail.telemetry.metrics import read_metrics
 
 # What a summary keeps of each evaluator row, and of the learner rows it samples (the curves of a report).
 EVALUATION_KEYS = ("learner_step", "eval_success", "eval_return", "d_train_demos", "d_holdout_demos", "d_agent",
@@ -226,13 +226,13 @@ def appearance_reliance(path: str | Path, episodes: int = 10, split: str = "trai
     """
     import torch
 
+    from trail.agent.networks import discriminator_from_config
     from trail.config import demos_look_different, uses_discriminator
     from trail.demos.loading import load_episodes
     from trail.demos.replays import late_frames
     from trail.envs import env_from_config
+    from trail.launch.rundir import RunDir, RunDirError
     from trail.learner.checkpoint import latest_checkpoint, load_checkpoint
-    from trail.networks import discriminator_from_config
-    from trail.rundir import RunDir, RunDirError
 
     run = RunDir(path)
     try:

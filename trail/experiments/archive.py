@@ -22,7 +22,7 @@ from typing import Any
 from trail.config import Config
 from trail.experiments.analysis import ExpertProgress, Reliance, RunSummary, appearance_reliance, expert_progress
 from trail.experiments.spec import RunSpec
-from trail.rundir import RunDir, RunDirError
+from trail.launch.rundir import RunDir, RunDirError
 
 FORMAT = 1
 RUNS = "runs"

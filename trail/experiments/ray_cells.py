@@ -44,8 +44,8 @@ class RayCells:
 
 def demand(config: Config) -> float:
     """The Ray CPUs a cell's roles reserve (as trail-launch --backend ray places them); imported when asked,
-    as trail.backends.ray_launch imports Ray, which must not be imported before its environment is set."""
-    from trail.backends.ray_launch import needed_cpus
+    as trail.launch.ray_launch imports Ray, which must not be imported before its environment is set."""
+    from trail.launch.ray_launch import needed_cpus
 
     return needed_cpus(config)
 
@@ -53,7 +53,7 @@ def demand(config: Config) -> float:
 def join(address: str | None) -> RayCells:
     """Join the cluster at `address`, or start a loopback head here when it is None."""
     if address is None:
-        from trail.backends import use_local_ray_environment
+        from trail.launch import use_local_ray_environment
 
         use_local_ray_environment()
         os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(16))  # the cells' launchers inherit it

@@ -36,8 +36,8 @@ from trail.experiments.tables import (
     seed_table,
     success_table,
 )
-from trail.plotting import DPI, PlotError, SeedSeries, mean_curve, plot_method_panels, save_png
-from trail.rundir import RunDir
+from trail.launch.rundir import RunDir
+from trail.telemetry.plotting import DPI, PlotError, SeedSeries, mean_curve, plot_method_panels, save_png
 
 
 def _slug(task: str) -> str:

@@ -22,8 +22,8 @@ from trail.experiments.analysis import summarize_run
 from trail.experiments.archive import Archive, config_digest, record_run
 from trail.experiments.ray_cells import RayCells, demand
 from trail.experiments.spec import Budget, ExperimentSpec, RunSpec, SpecError
-from trail.metrics import MetricsFollower
-from trail.rundir import RunDir, RunDirError
+from trail.launch.rundir import RunDir, RunDirError
+from trail.telemetry.metrics import MetricsFollower
 
 _POLL_SECONDS = 0.5
 _MIN_SECONDS_LEFT = 5.0  # a run with less wall budget left than this counts as finished
@@ -100,7 +100,7 @@ def _sets(overrides: list[str]) -> list[str]:
 def shared_demos(config: Config, out: Path, say: Callable[[str], None]) -> tuple[str, str | None] | None:
     """The demo datasets a new run trains from, recorded once into DIR/demos/<train>+<holdout>/ (None when
     the config names its own with replay.demos)."""
-    from trail.rundir import ensure_demos
+    from trail.launch.rundir import ensure_demos
 
     if config.replay.demos is not None:
         return None

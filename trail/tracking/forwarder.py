@@ -20,8 +20,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from trail.errors import first_line
-from trail.metrics import MetricsFollower
 from trail.sections import TrackingConfig
+from trail.telemetry.metrics import MetricsFollower
 from trail.tracking.points import Point, point_of
 
 log = logging.getLogger(__name__)
@@ -95,7 +95,7 @@ class Sender:
                  say: Callable[[str], None], rows: list[dict[str, Any]]) -> None:  # fmt: skip
         """`rows`: the run's rows as they are now (its metrics.jsonl, read once by the caller, who sends them
         next), against which what each tracker was sent before is checked."""
-        from trail.rundir import RunDir
+        from trail.launch.rundir import RunDir
 
         self.run = RunDir(Path(run_dir))
         self.say, self.state = say, read_state(self.run.path)
@@ -145,8 +145,8 @@ class Sender:
     def _media(self, tracker: Tracker, point: Point, decoded: dict[str, Any]) -> None:
         """Send a media row's images (and video) to `tracker`; `decoded` keeps each file's arrays and images for
         the next tracker of the same `send` (None: the file could not be read)."""
-        from trail.media import load_media
-        from trail.recording import media_images
+        from trail.telemetry.media import load_media
+        from trail.telemetry.recording import media_images
 
         relative = str(point.media)
         if relative not in decoded:
@@ -166,7 +166,7 @@ class Sender:
 
     def _video(self, point: Point, arrays: dict[str, np.ndarray]) -> Path:
         """The episode's GIF, written once for every tracker (and again only if it is gone)."""
-        from trail.video import captioned, write_gif
+        from trail.telemetry.video import captioned, write_gif
 
         gif = self.run.path / "tracking" / VIDEOS_DIR / f"{point.series}-{point.step:09d}.gif"
         if not gif.is_file():
@@ -194,8 +194,8 @@ class Sender:
         self._save()
 
     def _curves(self) -> Path | None:
-        from trail.plotting import PlotError, load_curve, plot_curves
-        from trail.rundir import RunDirError
+        from trail.launch.rundir import RunDirError
+        from trail.telemetry.plotting import PlotError, load_curve, plot_curves
 
         try:
             curve = load_curve(self.run.path, "eval_success")
@@ -208,7 +208,7 @@ class Sender:
         return out
 
     def _save(self) -> None:
-        from trail.rundir import write_atomic
+        from trail.launch.rundir import write_atomic
 
         for name, tracker in self.trackers.items():
             self.state[name] = {"target": tracker.target, **tracker.state(), "sent": self.sent[name]}

@@ -7,8 +7,8 @@ import multiprocessing
 
 import numpy as np
 
-from trail.metrics import MetricsFollower, MetricsWriter, read_metrics, rewind, superseded_file
-from trail.status import RunStatus
+from trail.telemetry.metrics import MetricsFollower, MetricsWriter, read_metrics, rewind, superseded_file
+from trail.telemetry.status import RunStatus
 
 
 def _append(path: str, writer_id: int, rows: int) -> None:

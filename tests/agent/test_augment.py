@@ -1,4 +1,4 @@
-"""Tests for trail.augment: each op alone, its invariants, determinism, and camera drop-out."""
+"""Tests for trail.agent.augment: each op alone, its invariants, determinism, and camera drop-out."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 import torch
 
-from trail.augment import augment_cameras
+from trail.agent.augment import augment_cameras
 from trail.sections import AugmentConfig
 
 _OFF: dict[str, Any] = dict(

@@ -15,12 +15,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from trail.backends.roles import EvaluatorSpec, LearnerSpec, RoleSpec, actor_spec, run_role
-from trail.backends.supervision import Supervisor
 from trail.config import Config
-from trail.proclog import clear_failure
-from trail.rundir import RunDir
-from trail.status import StatusDisplay
+from trail.launch.roles import EvaluatorSpec, LearnerSpec, RoleSpec, actor_spec, run_role
+from trail.launch.rundir import RunDir
+from trail.launch.supervision import Supervisor
+from trail.telemetry.proclog import clear_failure
+from trail.telemetry.status import StatusDisplay
 
 
 def _exit_reason(code: int | None) -> str:

@@ -204,12 +204,12 @@ class RayReplayHandle:
 # ---- workers --------------------------------------------------------------------------------------------
 @ray.remote
 class RoleWorker:
-    """A Ray actor process that runs one role's entry point (its `trail.backends.roles` spec) until it returns."""
+    """A Ray actor process that runs one role's entry point (its `trail.launch.roles` spec) until it returns."""
 
     def pid(self) -> int:
         return os.getpid()
 
     def run(self, spec: Any) -> None:
-        from trail.backends.roles import run_role
+        from trail.launch.roles import run_role
 
         run_role(spec)

@@ -13,15 +13,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.backends.runs import CI, launch, left_in_shm, shm_entries, wait_for
+from tests.launch.runs import CI, launch, left_in_shm, shm_entries, wait_for
 from trail.cli.launch import main as launch_main
 from trail.config import load_config
 from trail.envs import env_from_config
+from trail.launch.rundir import RunDir
 from trail.learner.checkpoint import list_checkpoints, load_checkpoint
 from trail.learner.learner import Learner
-from trail.metrics import read_metrics
-from trail.recording import RECORDING_FILE, entity_paths, rerun_executable
-from trail.rundir import RunDir
+from trail.telemetry.metrics import read_metrics
+from trail.telemetry.recording import RECORDING_FILE, entity_paths, rerun_executable
 
 
 def test_a_non_empty_run_dir_is_refused_and_left_alone(tmp_path, capsys):
@@ -190,7 +190,8 @@ def _state(pid: int) -> str:
         return "Z"
 
 
-@pytest.mark.slow  # ~40 s; two cameras are covered fast by tests/test_networks.py and tests/tasks (fast suite < 10 min)
+# ~40 s; two cameras are covered fast by tests/agent/test_networks.py and tests/tasks (fast suite < 10 min)
+@pytest.mark.slow
 def test_ci_run_on_sawyer_lift_learns_from_both_cameras(tmp_path):
     """The Sawyer workspace in the same loop: its demos recorded, both actors' data in, parameters out."""
     run = tmp_path / "run"

@@ -1,6 +1,6 @@
-"""A simulated two-node Ray cluster on this machine, for tests/backends/test_ray_two_nodes.py.
+"""A simulated two-node Ray cluster on this machine, for tests/launch/test_ray_two_nodes.py.
 
-    python tests/backends/two_node_cluster.py HEAD_CPUS WORKER_CPUS
+    python tests/launch/two_node_cluster.py HEAD_CPUS WORKER_CPUS
 
 Starts a head node and one worker node (`ray.cluster_utils.Cluster`: separate raylets, one GCS), both on
 127.0.0.1, with the token and auth mode of its environment; prints one JSON line (the GCS address, both node

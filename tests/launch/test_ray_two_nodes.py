@@ -19,9 +19,9 @@ from pathlib import Path
 import psutil
 import pytest
 
-from tests.backends.runs import CI, LOOPBACK, ROOT, left_in_shm, listening, shm_entries, wait_for
 from tests.extras import reason
-from trail.metrics import read_metrics
+from tests.launch.runs import CI, LOOPBACK, ROOT, left_in_shm, listening, shm_entries, wait_for
+from trail.telemetry.metrics import read_metrics
 
 pytest.importorskip("ray", reason=reason("ray"))
 pytestmark = pytest.mark.slow

@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from trail.config import Config, ConfigError, uses_discriminator
-from trail.metrics import read_metrics
-from trail.rundir import RunDir
+from trail.launch.rundir import RunDir
+from trail.telemetry.metrics import read_metrics
 
 METRICS = {"eval_return": "evaluation return", "eval_success": "evaluation success rate"}
 DPI = 100  # figsize is size / DPI inches, so the PNG has exactly the requested pixels

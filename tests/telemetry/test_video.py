@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image
 
-from trail.video import caption, captioned, write_gif
+from trail.telemetry.video import caption, captioned, write_gif
 
 
 def test_a_caption_names_the_score_the_step_and_the_reward_that_led_to_the_frame():

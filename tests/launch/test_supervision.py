@@ -6,10 +6,10 @@ import os
 import time
 
 from trail.actors.actor import heartbeat_file
-from trail.backends.supervision import Supervisor
 from trail.config import validate_config
-from trail.lifeline import Heartbeat, alive_file, silent_for
-from trail.rundir import RunDir
+from trail.launch.lifeline import Heartbeat, alive_file, silent_for
+from trail.launch.rundir import RunDir
+from trail.launch.supervision import Supervisor
 
 
 class Watched(Supervisor):

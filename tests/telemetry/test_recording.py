@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import rerun as rr
 
-from trail.metrics import read_metrics
-from trail.recording import (
+from trail.synthetic import SYNTHETIC_FRAMES as FRAMES
+from trail.synthetic import synthetic_run
+from trail.telemetry.metrics import read_metrics
+from trail.telemetry.recording import (
     ACTOR_SCALARS,
     EVALUATOR_SCALARS,
     LEARNER_SCALARS,
@@ -28,8 +30,6 @@ from trail.recording import (
     spawn_viewer,
     write_comparison,
 )
-from trail.synthetic import SYNTHETIC_FRAMES as FRAMES
-from trail.synthetic import synthetic_run
 
 
 def test_recorder_writes_a_verified_rrd_with_every_scalar_and_image(tmp_path):
@@ -127,7 +127,7 @@ def test_rows_are_rate_limited_per_process_but_evaluations_and_media_always_kept
 
 
 def test_force_removes_the_previous_runs_recording_and_media_but_keeps_demos(tmp_path):
-    from trail.rundir import RunDir
+    from trail.launch.rundir import RunDir
 
     synthetic_run(tmp_path)
     RunRecorder(tmp_path).start().close()

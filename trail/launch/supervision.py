@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from trail.config import Config
-from trail.metrics import MetricsFollower
-from trail.proclog import last_failure
-from trail.rundir import RunDir
-from trail.status import RunStatus, StatusDisplay
+from trail.launch.rundir import RunDir
+from trail.telemetry.metrics import MetricsFollower
+from trail.telemetry.proclog import last_failure
+from trail.telemetry.status import RunStatus, StatusDisplay
 
 log = logging.getLogger("trail.launch")
 _STATE_SECONDS = 10.0
@@ -93,7 +93,7 @@ class Supervisor(abc.ABC):
         """Report each actor, and the evaluator, silent for `launch.stall_seconds` (once per stall); kill one
         silent past `launch.stall_restart_seconds`, so that it is started again. A role that has not yet beaten
         since its start is starting, not stalled: only `launch.start_seconds` without a beat has it restarted."""
-        from trail.lifeline import alive_file, beaten_since, silent_for
+        from trail.launch.lifeline import alive_file, beaten_since, silent_for
 
         cfg = self.config.launch
         names = [f"actor-{actor_id}" for actor_id in range(cfg.actors)]
@@ -188,7 +188,7 @@ class Supervisor(abc.ABC):
         """The Rerun recorder of DIR/recording.rrd (None when rerun.record is off)."""
         if not self.config.rerun.record:
             return None
-        from trail.recording import RunRecorder
+        from trail.telemetry.recording import RunRecorder
 
         rerun = self.config.rerun
         return RunRecorder(self.run.path, rerun.stream, max_rows_per_second=rerun.max_rows_per_second).start()

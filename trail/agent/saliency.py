@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from trail.networks import Discriminator
+from trail.agent.networks import Discriminator
 
 
 def discriminator_saliency(discriminator: Discriminator, observation: Mapping[str, Tensor]) -> np.ndarray:

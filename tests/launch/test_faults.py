@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.backends.runs import CI, ROOT, launch, left_in_shm, shm_entries, wait_for
+from tests.launch.runs import CI, ROOT, launch, left_in_shm, shm_entries, wait_for
 from trail.learner.checkpoint import (
     checkpoint_step,
     latest_checkpoint,
@@ -23,7 +23,7 @@ from trail.learner.checkpoint import (
     newest_good_checkpoint,
     verify_checkpoint,
 )
-from trail.metrics import read_metrics, superseded_file
+from trail.telemetry.metrics import read_metrics, superseded_file
 
 pytestmark = pytest.mark.slow
 

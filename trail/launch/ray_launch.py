@@ -20,7 +20,8 @@ import ray
 from ray.util.placement_group import placement_group, remove_placement_group
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy, PlacementGroupSchedulingStrategy
 
-from trail.backends.ray_cluster import (
+from trail.config import Config
+from trail.launch.ray_cluster import (
     Flags,
     ParameterServer,
     RayEvent,
@@ -29,12 +30,11 @@ from trail.backends.ray_cluster import (
     ReplayOwner,
     RoleWorker,
 )
-from trail.backends.roles import EvaluatorSpec, LearnerSpec, RoleSpec, actor_spec
-from trail.backends.supervision import Supervisor
-from trail.config import Config
-from trail.proclog import clear_failure
-from trail.rundir import RunDir
-from trail.status import StatusDisplay
+from trail.launch.roles import EvaluatorSpec, LearnerSpec, RoleSpec, actor_spec
+from trail.launch.rundir import RunDir
+from trail.launch.supervision import Supervisor
+from trail.telemetry.proclog import clear_failure
+from trail.telemetry.status import StatusDisplay
 
 # Passed to every worker so a cluster node renders and threads as this machine does.
 _WORKER_ENV = ("MUJOCO_GL", "PYOPENGL_PLATFORM", "OMP_WAIT_POLICY")

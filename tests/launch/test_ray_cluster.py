@@ -13,7 +13,7 @@ from trail.config import load_config
 from trail.replay.client import episode_chunks
 
 ray = pytest.importorskip("ray", reason=reason("ray"))
-from trail.backends.ray_cluster import (  # noqa: E402
+from trail.launch.ray_cluster import (  # noqa: E402
     Flags,
     ParameterServer,
     RayEvent,

@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trail.networks import (
+from trail.agent.networks import (
     ActorCritic,
     Discriminator,
     ResidualEncoder,

@@ -1,7 +1,7 @@
 """Media of a run (episode frames with D(s), constraining-set strips): arrays saved under DIR/media/.
 
 A role saves the arrays with `save_media` and writes a metrics row naming the file (key `media`); the run
-recorder (trail.recording) loads it from there. Files are written atomically, so a reader never sees half.
+recorder (trail.telemetry.recording) loads it from there. Files are written atomically, so a reader never sees half.
 """
 
 from __future__ import annotations

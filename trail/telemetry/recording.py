@@ -1,6 +1,6 @@
 """The run's Rerun recording: every metrics.jsonl row and media file, logged to DIR/recording.rrd.
 
-Roles never call Rerun: they append rows to metrics.jsonl and save media (trail.media). A `RunRecorder`
+Roles never call Rerun: they append rows to metrics.jsonl and save media (trail.telemetry.media). A `RunRecorder`
 thread in the launcher follows the file and logs what appears, so the learner and actors pay only for
 the rows they write anyway; the Rerun SDK batches and encodes on its own threads.
 """
@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from trail import media
-from trail.dashboard import blueprint, comparison_blueprint
 from trail.errors import first_line
-from trail.metrics import MetricsFollower, read_metrics
+from trail.telemetry import media
+from trail.telemetry.dashboard import blueprint, comparison_blueprint
+from trail.telemetry.metrics import MetricsFollower, read_metrics
 
 log = logging.getLogger(__name__)
 SPAWN_PORT = 9876  # the native viewer's gRPC port, as rr.spawn's

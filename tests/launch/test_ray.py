@@ -11,10 +11,10 @@ import time
 import psutil
 import pytest
 
-from tests.backends.runs import CI, LOOPBACK, launch, left_in_shm, listening, shm_entries, wait_for
 from tests.extras import reason
+from tests.launch.runs import CI, LOOPBACK, launch, left_in_shm, listening, shm_entries, wait_for
 from trail.learner.checkpoint import list_checkpoints, load_checkpoint
-from trail.metrics import read_metrics
+from trail.telemetry.metrics import read_metrics
 
 pytest.importorskip("ray", reason=reason("ray"))
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from trail import losses
+from trail.agent import losses
 
 ATOMS3 = torch.tensor([0.0, 1.0, 2.0])
 

@@ -6,7 +6,7 @@ import os
 # it is imported, so they are set before the first `import ray` (`use_local_ray_environment`):
 # token authentication (ray.init generates the run's token), and one-machine mode, in which Ray binds every
 # server to 127.0.0.1 instead of resolving "localhost" to the machine's routable address
-# (tests/backends/test_ray.py checks the listening sockets).
+# (tests/launch/test_ray.py checks the listening sockets).
 LOCAL_RAY_ENV = {"RAY_AUTH_MODE": "token", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
 
 

@@ -1,0 +1,1 @@
+"""The agent's math: networks, losses as pure functions, discriminator augmentation, saliency."""
