@@ -12,7 +12,7 @@ import gymnasium as gym
 
 from trail.sections import EnvConfig
 from trail.tasks.gym_env import is_user_task, make_user_env
-from trail.tasks.registry import make
+from trail.tasks.registry import make, resolve
 
 
 def env_from_config(
@@ -40,13 +40,10 @@ def env_from_config(
 def make_task(name: str, *, seed: int | None = None, **variant: Any) -> gym.Env:
     """`trail.tasks.make`, with `seeded_from` (a dataset id or directory) read here into the initial states its
     resets cycle through; the entry point of every task's gymnasium id and of the envs datasets record."""
+    resolve(name, variant)  # the name and every option (seeded_from's type too) checked before a dataset is read
     seeded_from = variant.pop("seeded_from", None)
     if seeded_from is None:
         return make(name, seed=seed, **variant)
-    if not isinstance(seeded_from, str):
-        from trail.tasks.registry import TaskError
-
-        raise TaskError(f"seeded_from={seeded_from!r}: expected a Minari dataset id or directory")
     from trail.demos.loading import load_initial_states  # Minari is only imported when asked for
 
     return make(name, seed=seed, initial_states=load_initial_states(seeded_from), **variant)

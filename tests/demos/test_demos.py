@@ -143,6 +143,8 @@ def test_the_task_registry_reads_no_dataset_and_points_seeded_from_at_the_env_fa
     assert "\n" not in str(error.value)
     with pytest.raises(TaskError, match="expected a Minari dataset id or directory"):
         make_task(TASK, seeded_from=3)
+    with pytest.raises(TaskError, match="distractors=99"):  # a bad option is refused before any dataset is read
+        make_task(TASK, seeded_from="trail/nowhere/expert-v0", distractors=99)
 
 
 def test_dataset_ids_name_the_task_and_variant() -> None:

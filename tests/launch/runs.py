@@ -5,13 +5,17 @@ A module of its own, with no skip in it, so every backend's tests share it whate
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import psutil
+
+from trail.telemetry.metrics import read_metrics
 
 ROOT = Path(__file__).resolve().parents[2]
 CI = str(ROOT / "configs" / "ci.yaml")
@@ -31,6 +35,17 @@ def wait_for(condition, process: subprocess.Popen, what: str, timeout: float = 6
         assert process.poll() is None, f"the run exited (code {process.returncode}) before {what}"
         assert time.monotonic() < deadline, f"no {what} within {timeout:.0f} s"
         time.sleep(0.2)
+
+
+def check_replaced_actor(run: Path, killed: int) -> tuple[list[dict[str, Any]], ...]:
+    """What every backend's replacement test checks once actor-0 (pid `killed`) was replaced: the four roles in
+    processes.json with a new actor-0, env steps from both actors in metrics.jsonl. (rows, actor rows, learner rows)."""
+    pids = json.loads((run / "processes.json").read_text())
+    assert set(pids) == {"learner", "actor-0", "actor-1", "evaluator"} and pids["actor-0"] != killed
+    rows = read_metrics(run / "metrics.jsonl")
+    actors = [r for r in rows if r["role"] == "actor"]
+    assert {r["actor_id"] for r in actors if r["actor_steps"] > 0} == {0, 1}
+    return rows, actors, [r for r in rows if r["role"] == "learner"]
 
 
 def shm_entries() -> set[str]:

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.launch.runs import CI, launch, left_in_shm, shm_entries, wait_for
+from tests.launch.runs import CI, check_replaced_actor, launch, left_in_shm, shm_entries, wait_for
 from trail.cli.launch import main as launch_main
 from trail.config import load_config
 from trail.envs import env_from_config
@@ -58,13 +58,7 @@ def test_ci_run_restarts_a_killed_actor_checkpoints_and_resumes_after_ctrl_c(tmp
         f"actor-0 was killed by SIGKILL (see {run / 'logs' / 'actor-0.log'}); restarting it" in output
         and "reached launch.max_learner_steps = 60" in output
     )
-    pids = json.loads((run / "processes.json").read_text())
-    assert set(pids) == {"learner", "actor-0", "actor-1", "evaluator"} and pids["actor-0"] != killed
-
-    rows = read_metrics(metrics)
-    actors = [r for r in rows if r["role"] == "actor"]
-    learner = [r for r in rows if r["role"] == "learner"]
-    assert {r["actor_id"] for r in actors if r["actor_steps"] > 0} == {0, 1}
+    rows, actors, learner = check_replaced_actor(run, killed)
     assert all(r["param_version"] > 0 for r in actors) and max(r["param_version"] for r in actors) > 1
     assert learner[-1]["learner_step"] == 60 and learner[-1]["param_version"] > 1
     assert all(isinstance(r["learner_step"], int) and isinstance(r["time"], float) for r in learner)

@@ -12,7 +12,7 @@ import psutil
 import pytest
 
 from tests.extras import reason
-from tests.launch.runs import CI, LOOPBACK, launch, left_in_shm, listening, shm_entries, wait_for
+from tests.launch.runs import CI, LOOPBACK, check_replaced_actor, launch, left_in_shm, listening, shm_entries, wait_for
 from trail.learner.checkpoint import list_checkpoints, load_checkpoint
 from trail.telemetry.metrics import read_metrics
 
@@ -48,12 +48,7 @@ def test_ray_run_replaces_a_killed_worker_binds_loopback_checkpoints_and_resumes
     assert {ip for ip, _, _ in sockets} <= LOOPBACK, sorted(sockets)
 
     assert "actor-0 ended" in output and "restarting it (start 2)" in output
-    pids = json.loads((run / "processes.json").read_text())
-    assert set(pids) == {"learner", "actor-0", "actor-1", "evaluator"} and pids["actor-0"] != killed
-    rows = read_metrics(metrics)
-    actors = [r for r in rows if r["role"] == "actor"]
-    learner = [r for r in rows if r["role"] == "learner"]
-    assert {r["actor_id"] for r in actors if r["actor_steps"] > 0} == {0, 1}
+    rows, actors, learner = check_replaced_actor(run, killed)
     assert max(r["param_version"] for r in actors) > 1  # parameters reached the actors through the object store
     assert any(r["role"] == "evaluator" for r in rows)
     # The final checkpoint holds the step the learner stopped at; the periodic ones (every 20) are kept, 3 in all.

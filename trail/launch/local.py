@@ -50,7 +50,6 @@ class LocalLauncher(Supervisor):
         self.context = multiprocessing.get_context("spawn")
         self.stop, self.done, self.actors_stopped = (self.context.Event() for _ in range(3))
         self.children: dict[str, _Child] = {}
-        self.interrupts = 0
         self.replay: Any = None
         self.params: Any = None
         self.recorder: Any = None
@@ -85,13 +84,7 @@ class LocalLauncher(Supervisor):
 
     # ---- the run ----------------------------------------------------------------------------------------
     def _on_signal(self, signum: int, frame: object) -> None:
-        self.interrupts += 1
-        if self.interrupts == 1:
-            if not self.stop.is_set():  # a signal during the stop does not rename why the run ended
-                self.reason = f"{signal.Signals(signum).name} received"
-            self.stop.set()
-            if self.display is not None:
-                self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")
+        if self._first_interrupt(signum):
             return
         self._kill_all()
         self.recorder = self.tracking = None  # exit at once: the recording and trackers keep what they were sent

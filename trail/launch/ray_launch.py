@@ -81,19 +81,12 @@ class RayLauncher(Supervisor):
         self.calls: dict[str, Any] = {}  # role name -> ObjectRef of its running entry point
         self.pids: dict[str, int] = {}
         self.restarting: dict[str, tuple[Any, float]] = {}  # role -> (its worker's pid probe, when to give up)
-        self.interrupts = 0
         self.replay_owner = self.group = self.flags = self.stop = None
         self.recorder: Any = None
         self.tracking: Any = None
 
     def _on_signal(self, signum: int, frame: object) -> None:
-        self.interrupts += 1
-        if self.interrupts == 1 and self.stop is not None:
-            if not self.stop.is_set():  # a signal during the stop does not rename why the run ended
-                self.reason = f"{signal.Signals(signum).name} received"
-            self.stop.set()
-            if self.display is not None:
-                self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")
+        if self._first_interrupt(signum):
             return
         self._release()
         os._exit(130)

@@ -10,6 +10,7 @@ import abc
 import logging
 import os
 import shutil
+import signal
 import time
 from pathlib import Path
 from typing import Any
@@ -39,6 +40,20 @@ class Supervisor(abc.ABC):
         self.started_at: dict[str, float] = {}  # role name -> time.time() of its current start
         self.stalled: set[str] = set()  # actors reported as stalled and not heard from since
         self.reason = ""
+        self.interrupts = 0
+
+    def _first_interrupt(self, signum: int) -> bool:
+        """Count a SIGINT/SIGTERM; on the first once the run is set up, ask for a checkpointed stop and say so
+        (True). A second one is the caller's to end at once (False)."""
+        self.interrupts += 1
+        if self.interrupts > 1 or self.stop is None:
+            return False
+        if not self.stop.is_set():  # a signal during the stop does not rename why the run ended
+            self.reason = f"{signal.Signals(signum).name} received"
+        self.stop.set()
+        if self.display is not None:
+            self.display.say(f"{self.reason}: stopping (checkpointing); Ctrl-C again to exit at once")
+        return True
 
     @abc.abstractmethod
     def _start_learner(self, spaces: tuple[Any, Any]) -> None: ...
