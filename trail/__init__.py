@@ -8,4 +8,8 @@ if "DISPLAY" not in _os.environ:
     _os.environ.setdefault("MUJOCO_GL", "egl")
     _os.environ.setdefault("PYOPENGL_PLATFORM", _os.environ["MUJOCO_GL"])
 
+from trail.cpython import serialize_ast_parse as _serialize_ast_parse
+
+_serialize_ast_parse()  # before any role starts a thread that parses
+
 __version__ = "0.1.0"

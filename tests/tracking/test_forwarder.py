@@ -4,6 +4,7 @@ resume continues the same tracker run; a tracker that is missing or down is one 
 from __future__ import annotations
 
 import json
+import os
 import socket
 import sys
 import time
@@ -215,3 +216,28 @@ def test_the_forwarder_follows_rows_as_they_are_written_and_sends_the_rest_at_cl
     forwarder.close()  # a second close is a no-op
     assert _scalars(tmp_path, "learner", "learner/critic_loss") == [(5, 1.0), (10, 2.0)]
     assert json.loads((tmp_path / STATE_FILE).read_text())["tensorboard"]["target"] == "tensorboard"
+    # TensorBoard names its event files events.out.tfevents.<time>.<host>.<pid>.<n>: another process wrote them
+    (event_file,) = (tmp_path / "tensorboard" / "learner").glob("events.out.tfevents.*")
+    assert int(event_file.name.split(".")[-2]) == forwarder.process.pid != os.getpid()
+
+
+def test_what_the_tracking_process_says_reaches_the_launcher(tmp_path, monkeypatch):
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # no netrc holding a key
+    config = load_config(ROOT / "configs" / "ci.yaml", ["tracking.wandb=online"])
+    said: list[str] = []
+    forwarder = TrackingForwarder(tmp_path, config, said.append, poll_seconds=0.05).start()
+    forwarder.close(complete=True)
+    assert forwarder.process.exitcode == 0
+    assert len(said) == 1 and said[0].startswith("tracking: wandb is off for this run: it cannot be reached")
+    assert "no W&B API key" in said[0]
+
+
+def test_a_tracking_process_that_died_is_one_line_at_close_and_the_launcher_goes_on(tmp_path):
+    config = load_config(ROOT / "configs" / "ci.yaml", ["tracking.tensorboard=true"])
+    said: list[str] = []
+    forwarder = TrackingForwarder(tmp_path, config, said.append, poll_seconds=0.05).start()
+    forwarder.process.kill()
+    forwarder.close(complete=True)
+    assert said == [f"tracking stopped: its process exited with code -9; metrics.jsonl keeps every row "
+                    f"(trail-track {tmp_path} --to <tracker> sends the rest)"]  # fmt: skip

@@ -1,7 +1,7 @@
 """Send a run's metrics.jsonl to the trackers its config chooses, live from the launcher or afterwards.
 
 One writer per run, whatever the backend: roles only append rows to metrics.jsonl, which stays the record, and
-a `TrackingForwarder` thread in the launcher follows it, so actors on other nodes need no tracker client and a
+a `TrackingForwarder` process beside the launcher follows it, so actors on other nodes need no tracker client and a
 tracker that is down costs no data. ``<run dir>/tracking.json`` keeps, per tracker, what it writes to, its run's
 id and the time of the last row it was sent of each series; a resume, or ``trail-track``, continues the same
 tracker run from there. A resume that rewound rows a tracker had been sent makes TensorBoard purge them.
@@ -9,11 +9,14 @@ tracker run from there. A resume that rewound rows a tracker had been sent makes
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
+import multiprocessing
 import threading
 from collections.abc import Callable, Iterable
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -229,44 +232,81 @@ def rewound(points: list[Point], sent: dict[str, float]) -> dict[str, int]:
             if not any(p.time == sent[series] for p in old)}  # fmt: skip
 
 
+def forward(run_dir: Path, config: Any, poll_seconds: float, control: Connection, messages: Connection) -> None:
+    """The tracking process: send metrics.jsonl's rows as they come until the launcher sends whether the run is
+    complete (or is gone), then the rest, and close the trackers."""
+    from trail.launch.lifeline import become_role
+
+    become_role()  # Ctrl-C is the launcher's; a killed launcher ends this process too
+    follower, say = MetricsFollower(run_dir / "metrics.jsonl"), messages.send
+    try:
+        rows = follower.new_rows()  # the file so far: read once, for the resume check and to send
+        sender = Sender(run_dir, config.model_dump(mode="json"), chosen(config.tracking), config.tracking.project,
+                        say, rows)  # fmt: skip
+        while True:
+            sender.send(rows)
+            if control.poll(poll_seconds):
+                break
+            rows = follower.new_rows()
+        sender.send(follower.new_rows())
+        sender.finish(_said_complete(control))
+    except Exception as error:  # never the run's end: metrics.jsonl has every row for trail-track
+        say(f"tracking stopped: {first_line(error)}")
+
+
+def _said_complete(control: Connection) -> bool:
+    """Whether the launcher said its run is complete (not if it closed its end without a word)."""
+    try:
+        return bool(control.recv())
+    except EOFError:
+        return False
+
+
 class TrackingForwarder:
-    """Follows a run's metrics.jsonl in a thread and sends each new row to the run's trackers."""
+    """Follows a run's metrics.jsonl in a process of its own and sends each new row to the run's trackers.
+
+    A process, not a thread: the trackers' packages (W&B, MLflow with SQLAlchemy and Alembic, TensorBoard) import
+    and run their own threads there, never beside the launcher's, and a tracker that crashes takes only itself."""
 
     def __init__(self, run_dir: str | Path, config: Any, say: Callable[[str], None],
                  poll_seconds: float = POLL_SECONDS) -> None:  # fmt: skip
-        self.run_dir, self.config, self.say, self.poll_seconds = Path(run_dir), config, say, poll_seconds
-        self.follower = MetricsFollower(self.run_dir / "metrics.jsonl")
-        self.sender: Sender | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="tracking-forwarder", daemon=True)
+        self.say, self.run_dir = say, Path(run_dir)
+        context = multiprocessing.get_context("spawn")
+        child_control, self._control = context.Pipe(duplex=False)
+        self._messages, child_messages = context.Pipe(duplex=False)
+        args = (self.run_dir, config, poll_seconds, child_control, child_messages)
+        self.process = context.Process(target=forward, args=args, name="tracking", daemon=True)
+        self._child_ends = (child_control, child_messages)
+        self._relay = threading.Thread(target=self._relay_messages, name="tracking-messages", daemon=True)
+        self._closed = False
 
     def start(self) -> TrackingForwarder:
-        self._thread.start()
+        self.process.start()
+        for end in self._child_ends:  # the child's now: its messages end when it exits
+            end.close()
+        self._relay.start()
         return self
 
-    def _run(self) -> None:
-        # Opened here, not in the launcher's thread: a tracker server that is slow to answer never holds up the run.
-        tracking = self.config.tracking
-        try:
-            rows = self.follower.new_rows()  # the file so far: read once, for the resume check and to send
-            self.sender = Sender(self.run_dir, self.config.model_dump(mode="json"), chosen(tracking),
-                                 tracking.project, self.say, rows)  # fmt: skip
-            while True:
-                self.sender.send(rows)
-                if self._stop.wait(self.poll_seconds):
-                    return
-                rows = self.follower.new_rows()
-        except Exception as error:  # never the run's end: metrics.jsonl has every row for trail-track
-            self.say(f"tracking stopped: {first_line(error)}")
-            self.sender = None
+    def _relay_messages(self) -> None:
+        while True:
+            try:
+                message = self._messages.recv()
+            except (EOFError, OSError):
+                return
+            self.say(message)
 
     def close(self, complete: bool = False) -> None:
         """Send what is left and close the trackers (again: nothing)."""
-        if self._stop.is_set():
+        if self._closed:
             return
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
-        if self.sender is not None:
-            self.sender.send(self.follower.new_rows())
-            self.sender.finish(complete)
+        self._closed = True
+        with contextlib.suppress(OSError):  # the process is gone already: its exit code says how
+            self._control.send(complete)
+        self.process.join()
+        self._relay.join()
+        self._control.close()
+        self._messages.close()
+        if self.process.exitcode != 0:
+            rest = f"trail-track {self.run_dir} --to <tracker> sends the rest"
+            self.say(f"tracking stopped: its process exited with code {self.process.exitcode}; metrics.jsonl keeps "
+                     f"every row ({rest})")  # fmt: skip
